@@ -1,0 +1,12 @@
+"""Controllers behind one interface (:class:`Controller`) and a registry."""
+
+from blf_mujoco.controllers import blf  # noqa: F401  (register the kinds)
+from blf_mujoco.controllers.base import (
+    Controller,
+    ControllerContext,
+    controller_kinds,
+    get_controller,
+    register_controller,
+)
+
+__all__ = ["Controller", "ControllerContext", "controller_kinds", "get_controller", "register_controller"]

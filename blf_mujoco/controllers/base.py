@@ -1,0 +1,97 @@
+"""The controller interface and the controller registry.
+
+A controller sees only what a real robot controller could: the time, the measured q and q', the
+reference sample, and what its builder handed it (its own nominal model, the constraint set, the
+control period, the run's random generator). It never sees the plant's MjData.
+
+A controller is added by writing one module that defines a parameter model and a builder and
+registers them with :func:`register_controller`; the runner and the scenario loader find it by
+the ``kind`` a scenario names.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from blf_mujoco.plant import NominalModel
+from blf_mujoco.reference import RefSample, Reference
+from blf_mujoco.schema import StrictModel
+
+
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a controller builder may use."""
+
+    n: int  # joints
+    dt: float  # control period (s)
+    nominal: NominalModel  # the controller's own model instance (M(q) only)
+    reference: Reference  # for its bounds A, Y (Assumption 3)
+    q_center: np.ndarray  # (n,) centre of the position box (rad)
+    b1: np.ndarray  # (n,) position half-widths (rad)
+    b2: np.ndarray  # (n,) velocity bounds (rad/s)
+    tau_d: np.ndarray  # (n,) torque bounds (N m)
+    rng: np.random.Generator
+
+
+class Controller(ABC):
+    """One small interface: :meth:`reset` once, then :meth:`compute` once per control period.
+
+    ``signals`` maps names to length-n arrays that :meth:`compute` overwrites in place each call;
+    the runner records them after every call (their values must be those used for the torque of
+    that call). ``barriers`` maps signal names to the widths that must hold strictly
+    (|signal_i| < width_i), for the metrics.
+    """
+
+    n: int
+    signals: dict[str, np.ndarray]
+    barriers: dict[str, np.ndarray]
+
+    @abstractmethod
+    def reset(self, q: np.ndarray, qd: np.ndarray, ref: RefSample) -> None:
+        """Initialise internal states at t = 0."""
+
+    @abstractmethod
+    def compute(self, t: float, q: np.ndarray, qd: np.ndarray, ref: RefSample, tau: np.ndarray) -> None:
+        """Write the commanded torque (N m) into ``tau`` and advance internal states by one period.
+
+        May raise :class:`blf_mujoco.errors.BarrierBreach` where the law is undefined.
+        """
+
+    def summary(self) -> dict:
+        """Scalars describing the controller after a run (neurons, ...)."""
+        return {}
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    kind: str
+    params: type[StrictModel]
+    build: Callable[[StrictModel, ControllerContext], Controller]
+    description: str
+
+
+_REGISTRY: dict[str, ControllerEntry] = {}
+
+
+def register_controller(kind: str, params: type[StrictModel], description: str):
+    """Decorator: register ``build(params, ctx) -> Controller`` under ``kind``."""
+
+    def deco(build):
+        if kind in _REGISTRY:
+            raise ValueError(f"controller {kind!r} registered twice")
+        _REGISTRY[kind] = ControllerEntry(kind, params, build, description)
+        return build
+
+    return deco
+
+
+def controller_kinds() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def get_controller(kind: str) -> ControllerEntry:
+    return _REGISTRY[kind]

@@ -1,0 +1,84 @@
+"""Reference trajectories y_d(t) with analytic first and second derivatives (Assumption 3).
+
+Each reference writes into a preallocated :class:`RefSample` (no allocation per step) and reports
+the bounds A_i >= |y_d,i| and Y_i >= |y_d,i'| that the feasibility condition (35) uses.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class RefSample:
+    """y_d (rad), y_d' (rad/s), y_d'' (rad/s^2) at one instant, as length-n arrays."""
+
+    __slots__ = ("yd", "yd_dot", "yd_ddot")
+
+    def __init__(self, n: int):
+        self.yd = np.zeros(n)
+        self.yd_dot = np.zeros(n)
+        self.yd_ddot = np.zeros(n)
+
+
+class Reference(ABC):
+    n: int
+
+    @abstractmethod
+    def sample(self, t: float, out: RefSample) -> RefSample:
+        """Write y_d(t) and its derivatives into ``out``."""
+
+    @abstractmethod
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, Y): per-joint bounds on |y_d| and |y_d'| over all t (Assumption 3)."""
+
+
+class Sinusoid(Reference):
+    """y_d,i(t) = offset_i + amplitude_i * sin(omega_i t + phase_i).
+
+    The paper's y_d = 0.5 cos(0.2 t) is amplitude 0.5, omega 0.2 rad/s, phase pi/2.
+    """
+
+    def __init__(self, amplitude, omega, phase, offset):
+        self.amplitude = np.asarray(amplitude, dtype=float)  # rad
+        self.omega = np.asarray(omega, dtype=float)  # rad/s
+        self.phase = np.asarray(phase, dtype=float)  # rad
+        self.offset = np.asarray(offset, dtype=float)  # rad
+        self.n = len(self.amplitude)
+        self._arg = np.zeros(self.n)
+        self._s = np.zeros(self.n)
+        self._c = np.zeros(self.n)
+        self._aw = self.amplitude * self.omega
+        self._aww = -self.amplitude * self.omega**2
+
+    def sample(self, t: float, out: RefSample) -> RefSample:
+        np.multiply(self.omega, t, out=self._arg)
+        self._arg += self.phase
+        np.sin(self._arg, out=self._s)
+        np.cos(self._arg, out=self._c)
+        np.multiply(self.amplitude, self._s, out=out.yd)
+        out.yd += self.offset
+        np.multiply(self._aw, self._c, out=out.yd_dot)
+        np.multiply(self._aww, self._s, out=out.yd_ddot)
+        return out
+
+    def bounds(self):
+        return np.abs(self.offset) + np.abs(self.amplitude), np.abs(self._aw)
+
+
+class Setpoint(Reference):
+    """Constant y_d = value; y_d' = y_d'' = 0."""
+
+    def __init__(self, value):
+        self.value = np.asarray(value, dtype=float)  # rad
+        self.n = len(self.value)
+
+    def sample(self, t: float, out: RefSample) -> RefSample:
+        out.yd[:] = self.value
+        out.yd_dot.fill(0.0)
+        out.yd_ddot.fill(0.0)
+        return out
+
+    def bounds(self):
+        return np.abs(self.value), np.zeros(self.n)

@@ -1,0 +1,211 @@
+"""The closed loop: build a resolved scenario, simulate it, record, and write the outputs.
+
+Per control period k (t = k dt_c):
+    1. sample the reference y_d(t), y_d'(t), y_d''(t)
+    2. the controller computes tau from (t, q, q', reference) and advances its own states
+    3. the plant's ground truth f(q, q') is read for scoring
+    4. the row k of every recorded signal is written (preallocated arrays)
+    5. the plant applies tau (clamped to ctrlrange by MuJoCo) for ``control_decimation`` steps
+
+A run ends early when the controller's barrier is crossed (status "breached": the BLF law is
+undefined there; the last row holds the state at the breach, with NaN torque since none was
+applied) or when the simulation diverges (status "diverged"; rows from the first non-finite one
+on are dropped). Both keep their logs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from blf_mujoco import controllers, metrics, models
+from blf_mujoco.constraints import BoxConstraint
+from blf_mujoco.controllers import Controller, ControllerContext
+from blf_mujoco.errors import BarrierBreach, ConfigValueError
+from blf_mujoco.plant import NominalModel, Plant
+from blf_mujoco.reference import Reference, RefSample, Setpoint, Sinusoid
+from blf_mujoco.scenario import Resolved, Scenario, resolve, to_toml
+
+#: Exit codes of ``blf-mujoco run`` by status.
+EXIT_CODES = {"ok": 0, "breached": 3, "diverged": 4}
+
+_DIVERGENCE_CHECK_EVERY = 50  # control periods between checks of MuJoCo's divergence warnings
+
+
+def build_reference(cfg) -> Reference:
+    if cfg.kind == "sinusoid":
+        return Sinusoid(cfg.amplitude, cfg.omega, cfg.phase, cfg.offset)
+    return Setpoint(cfg.value)
+
+
+@dataclass
+class Setup:
+    """Everything one run needs, built and reset at t = 0."""
+
+    resolved: Resolved
+    plant: Plant
+    nominal: NominalModel
+    reference: Reference
+    controller: Controller
+    rng: np.random.Generator
+    constraints: list[BoxConstraint]
+
+
+def build(res: Resolved) -> Setup:
+    """Compile plant and nominal model, build reference and controller, reset them at t = 0.
+
+    Raises :class:`~blf_mujoco.errors.ScenarioError` for conditions only visible here (a
+    controller's parameters against the model, initial errors outside the barriers).
+    """
+    scn, cfg = res.scenario, res.cfg
+    entry = models.get_model(cfg.model.name)
+    plant = Plant(models.compile_plant(entry.builder(), res.tau_d, cfg.sim.timestep, cfg.sim.integrator))
+    nominal = NominalModel(models.compile_nominal(entry.builder(), cfg.nominal.mass_scale))
+    reference = build_reference(cfg.reference)
+    rng = np.random.default_rng(cfg.scenario.seed)
+    ctx = ControllerContext(n=res.n, dt=res.control_dt, nominal=nominal, reference=reference,
+                            q_center=res.q_center, b1=res.b1, b2=res.b2, tau_d=res.tau_d, rng=rng)
+    try:
+        controller = controllers.get_controller(res.controller.kind).build(res.controller, ctx)
+        plant.reset(res.q0, res.qd0)
+        ref = reference.sample(0.0, RefSample(res.n))
+        controller.reset(plant.q.copy(), plant.qd.copy(), ref)
+    except ConfigValueError as exc:
+        raise scn.error(exc.key, exc.message) from None
+    except BarrierBreach as b:
+        raise scn.error("initial", f"the initial error {b.signal}(0)[{b.joint}] = {b.value:.4g} is "
+                        f"outside its barrier {b.bound:.4g} (from initial.q/qd, the reference at t=0 "
+                        f"and controller gains)") from None
+    constraints = [
+        BoxConstraint("q", res.b1, res.q_center),
+        BoxConstraint("qd", res.b2),
+        BoxConstraint("tau_cmd", res.tau_d),
+    ] + [BoxConstraint(name, width, strict=True) for name, width in controller.barriers.items()]
+    return Setup(res, plant, nominal, reference, controller, rng, constraints)
+
+
+class Recorder:
+    """Preallocated (steps, n) arrays, one per signal, filled row by row from live views."""
+
+    def __init__(self, steps: int, sources: dict[str, np.ndarray]):
+        self.t = np.zeros(steps)
+        self.buffers = {name: np.zeros((steps,) + np.shape(src)) for name, src in sources.items()}
+        self._pairs = [(src, self.buffers[name]) for name, src in sources.items()]
+        self.rows = 0
+
+    def record(self, k: int, t: float) -> None:
+        self.t[k] = t
+        for src, buf in self._pairs:
+            buf[k] = src
+        self.rows = k + 1
+
+    def series(self, rows: int | None = None) -> dict[str, np.ndarray]:
+        rows = self.rows if rows is None else rows
+        out = {"t": self.t[:rows]}
+        out.update({name: buf[:rows] for name, buf in self.buffers.items()})
+        return out
+
+
+@dataclass
+class RunResult:
+    status: str  # "ok", "breached", "diverged"
+    stop_reason: str | None
+    series: dict[str, np.ndarray]
+    metrics: dict
+    warnings: dict[str, int] = field(default_factory=dict)
+
+
+def simulate(setup: Setup, progress: Callable[[int], None] | None = None) -> RunResult:
+    """Run the closed loop from t = 0 to sim.t_end (or an early stop)."""
+    res, plant, controller, reference = setup.resolved, setup.plant, setup.controller, setup.reference
+    n, dt, K = res.n, res.control_dt, res.steps
+    substeps = res.cfg.sim.control_decimation
+    ref = RefSample(n)
+    tau = np.zeros(n)  # N m, commanded
+    f = np.zeros(n)  # rad/s^2, true f (scoring only)
+    q, qd = plant.q, plant.qd
+    sources = {"q": q, "qd": qd, "yd": ref.yd, "yd_dot": ref.yd_dot, "yd_ddot": ref.yd_ddot,
+               "tau_cmd": tau, "f": f}
+    sources.update(controller.signals)
+    rec = Recorder(K, sources)
+    n_active = np.zeros(K, dtype=np.int32)
+    approx = getattr(controller, "approximator", None)
+
+    stop_reason = None
+    diverged = None
+    wall0 = time.perf_counter()
+    for k in range(K):
+        t = k * dt
+        reference.sample(t, ref)
+        try:
+            controller.compute(t, q, qd, ref, tau)
+        except BarrierBreach as b:
+            tau.fill(np.nan)
+            plant.true_f(f)
+            rec.record(k, t)
+            stop_reason = f"t = {t:.4f} s: {b}"
+            break
+        plant.true_f(f)
+        rec.record(k, t)
+        if approx is not None:
+            n_active[k] = approx.n_active
+        plant.step(tau, substeps)
+        if k % _DIVERGENCE_CHECK_EVERY == 0:
+            diverged = plant.diverged()
+            if diverged:
+                break
+        if progress is not None and k % 1000 == 0:
+            progress(k)
+    diverged = diverged or plant.diverged()
+    wall = time.perf_counter() - wall0
+
+    rows = rec.rows
+    series = rec.series(rows)
+    if diverged:
+        finite = np.isfinite(series["q"]).all(axis=1) & np.isfinite(series["qd"]).all(axis=1)
+        rows = int(np.argmin(finite)) if not finite.all() else rows
+        series = rec.series(rows)
+        stop_reason = f"t = {rows * dt:.4f} s: simulation diverged ({diverged})"
+    series["n_active"] = n_active[:rows]
+    series["tau"] = np.clip(series["tau_cmd"], plant.tau_lo, plant.tau_hi)
+    m = metrics.compute(
+        series, setup.constraints, settle_time=res.cfg.metrics.settle_time, dt=dt, steps_planned=K,
+        stop_reason=stop_reason, diverged=bool(diverged), wall_time_s=wall,
+        controller_summary=controller.summary(), warnings=plant.warnings())
+    return RunResult(m["status"], stop_reason, series, m, plant.warnings())
+
+
+def write_outputs(result: RunResult, res: Resolved, out_dir: Path, plots: bool = True) -> list[Path]:
+    """metrics.json, timeseries.npz, scenario.toml (resolved) and the Fig. 1 panels."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    p = out_dir / "metrics.json"
+    p.write_text(json.dumps(metrics.jsonable(result.metrics), indent=2) + "\n")
+    written.append(p)
+    p = out_dir / "timeseries.npz"
+    np.savez_compressed(p, joint_names=np.array(res.joint_names), **result.series)
+    written.append(p)
+    p = out_dir / "scenario.toml"
+    p.write_text(f"# resolved from {res.scenario.source}\n" + to_toml(res.to_dict()))
+    written.append(p)
+    if plots and res.cfg.output.plots:
+        from blf_mujoco import plots as plotting
+
+        written += plotting.fig1(result.series, res, out_dir)
+    return written
+
+
+def run_scenario(scn: Scenario, out_dir: Path | None, progress=None) -> tuple[Resolved, RunResult]:
+    """Resolve, build, simulate; write outputs if ``out_dir`` is given. Validation errors raise
+    before anything is written."""
+    res = resolve(scn)
+    setup = build(res)
+    result = simulate(setup, progress)
+    if out_dir is not None:
+        write_outputs(result, res, out_dir)
+    return res, result

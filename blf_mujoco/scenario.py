@@ -1,0 +1,292 @@
+"""Scenarios: TOML files in ``scenarios/``, loaded and validated strictly.
+
+Loading runs in two phases, both before anything is built or written:
+
+1. :func:`load` parses the file, applies ``--set`` overrides to the raw tables, and validates
+   every table against its schema (unknown keys, types, signs; the controller's own parameter
+   model, found through the controller registry by ``controller.kind``).
+2. :func:`resolve` compiles the model to learn n, broadcasts per-joint values to length n and
+   checks everything that depends on the model (list lengths, the initial state inside the
+   constraint box). The runner's build step then checks the controller's own conditions
+   (initial errors inside the barriers).
+
+Every error is a :class:`~blf_mujoco.errors.ScenarioError` naming the file and the dotted key.
+Every key is documented in ``docs/scenarios.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from blf_mujoco import controllers, models
+from blf_mujoco.errors import ConfigValueError, ScenarioError
+from blf_mujoco.schema import (
+    NonNegativeFloat,
+    PerJoint,
+    PositiveFloat,
+    PosPerJoint,
+    StrictModel,
+    broadcast_per_joint,
+    validate_table,
+)
+
+
+class MetaCfg(StrictModel):
+    name: str
+    description: str = ""
+    seed: int = Field(default=0, ge=0)  # seeds the run's numpy.random.Generator
+
+
+class ModelCfg(StrictModel):
+    name: str  # a registered model (``blf-mujoco models`` lists them)
+
+
+class SimCfg(StrictModel):
+    t_end: PositiveFloat  # s
+    timestep: PositiveFloat = 0.001  # s, physics step
+    integrator: Literal["Euler", "implicit", "implicitfast"] = "Euler"
+    control_decimation: int = Field(default=1, ge=1)  # physics steps per control period
+
+
+class InitialCfg(StrictModel):
+    q: PerJoint = 0.0  # rad
+    qd: PerJoint = 0.0  # rad/s
+
+
+class ConstraintsCfg(StrictModel):
+    b1: PosPerJoint  # rad, |q - q_center| <= b1
+    b2: PosPerJoint  # rad/s, |q'| <= b2
+    tau_d: PosPerJoint  # N m, |tau| <= tau_d; also the motors' ctrlrange
+    q_center: PerJoint = 0.0  # rad, centre of the position box (0 in the paper)
+
+
+class SinusoidRefCfg(StrictModel):
+    kind: Literal["sinusoid"]
+    amplitude: PerJoint  # rad
+    omega: PerJoint  # rad/s
+    phase: PerJoint = 0.0  # rad
+    offset: PerJoint = 0.0  # rad
+
+
+class SetpointRefCfg(StrictModel):
+    kind: Literal["setpoint"]
+    value: PerJoint  # rad
+
+
+ReferenceCfg = Annotated[SinusoidRefCfg | SetpointRefCfg, Field(discriminator="kind")]
+
+
+class NominalCfg(StrictModel):
+    mass_scale: PositiveFloat = 1.0  # the controller's model: every body's mass and inertia x this
+
+
+class MetricsCfg(StrictModel):
+    settle_time: NonNegativeFloat = 2.0  # s, start of the "settled" window of the metrics
+
+
+class OutputCfg(StrictModel):
+    plots: bool = True  # write the Fig. 1 panels
+
+
+class ScenarioCfg(StrictModel):
+    scenario: MetaCfg
+    model: ModelCfg
+    sim: SimCfg
+    initial: InitialCfg = InitialCfg()
+    constraints: ConstraintsCfg
+    reference: ReferenceCfg
+    nominal: NominalCfg = NominalCfg()
+    controller: dict[str, Any]
+    metrics: MetricsCfg = MetricsCfg()
+    output: OutputCfg = OutputCfg()
+
+
+@dataclass
+class Scenario:
+    """A validated scenario: ``cfg`` (schema-checked), ``controller`` (its kind's parameters)."""
+
+    source: str  # file path (and overrides) for error messages
+    cfg: ScenarioCfg
+    controller: StrictModel
+
+    def error(self, key: str, message: str) -> ScenarioError:
+        return ScenarioError(self.source, key, message)
+
+    def to_dict(self) -> dict:
+        d = self.cfg.model_dump(mode="python")
+        d["controller"] = self.controller.model_dump(mode="python")
+        return d
+
+
+# --------------------------------------------------------------------------------------- loading
+def parse_override(text: str) -> tuple[str, Any]:
+    """``dotted.key=value`` -> (key, value); the value is read as TOML, else taken as a string."""
+    if "=" not in text:
+        raise ValueError(f"--set {text!r}: expected dotted.key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key or any(not p for p in key.split(".")):
+        raise ValueError(f"--set {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
+
+
+def apply_overrides(table: dict, overrides: list[tuple[str, Any]], source: str) -> None:
+    for key, value in overrides:
+        parts = key.split(".")
+        node = table
+        for i, p in enumerate(parts[:-1]):
+            child = node.setdefault(p, {})
+            if not isinstance(child, dict):
+                raise ScenarioError(source, ".".join(parts[: i + 1]), "is a value, not a table: "
+                                    f"cannot set {key}")
+            node = child
+        node[parts[-1]] = value
+
+
+def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Read, override and validate a scenario file (phase 1)."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read: {exc.strerror}") from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"invalid TOML: {exc}") from None
+    parsed = []
+    for o in overrides or []:
+        try:
+            parsed.append(parse_override(o))
+        except ValueError as exc:
+            raise ScenarioError(source, "", str(exc)) from None
+    if parsed:
+        source = f"{source} (with --set {' '.join(overrides)})"
+    apply_overrides(table, parsed, source)
+    return from_dict(table, source)
+
+
+def from_dict(table: dict, source: str) -> Scenario:
+    try:
+        cfg = validate_table(ScenarioCfg, table, "")
+        kind = cfg.controller.get("kind")
+        if kind not in controllers.controller_kinds():
+            raise ConfigValueError("controller.kind", f"unknown controller {kind!r}; known: "
+                                   f"{', '.join(controllers.controller_kinds())}")
+        ctrl = validate_table(controllers.get_controller(kind).params, cfg.controller, "controller")
+        if cfg.model.name not in models.model_names():
+            raise ConfigValueError("model.name", f"unknown model {cfg.model.name!r}; known: "
+                                   f"{', '.join(models.model_names())}")
+        steps = cfg.sim.t_end / (cfg.sim.timestep * cfg.sim.control_decimation)
+        if steps < 1:
+            raise ConfigValueError("sim.t_end", "shorter than one control period")
+        if cfg.metrics.settle_time >= cfg.sim.t_end:
+            raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
+    except ConfigValueError as exc:
+        raise ScenarioError(source, exc.key, exc.message) from None
+    return Scenario(source, cfg, ctrl)
+
+
+# ------------------------------------------------------------------------------------- resolving
+@dataclass
+class Resolved:
+    """A scenario bound to its model: every per-joint value is a length-n array."""
+
+    scenario: Scenario
+    n: int
+    joint_names: list[str]
+    cfg: ScenarioCfg  # per-joint fields broadcast to lists of length n
+    controller: StrictModel  # likewise
+    q0: np.ndarray
+    qd0: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+    tau_d: np.ndarray
+    q_center: np.ndarray
+
+    @property
+    def control_dt(self) -> float:
+        return self.cfg.sim.timestep * self.cfg.sim.control_decimation
+
+    @property
+    def steps(self) -> int:
+        return int(math.floor(self.cfg.sim.t_end / self.control_dt + 1e-9))
+
+    def to_dict(self) -> dict:
+        d = self.cfg.model_dump(mode="python")
+        d["controller"] = self.controller.model_dump(mode="python")
+        return d
+
+
+def resolve(scn: Scenario) -> Resolved:
+    """Bind the scenario to its model (phase 2): n, per-joint broadcasting, initial state in the box."""
+    try:
+        probe = models.compile_nominal(models.get_model(scn.cfg.model.name).builder())
+        joint_names = models.check_arm(probe)
+        n = len(joint_names)
+        cfg = broadcast_per_joint(scn.cfg, n, "")
+        ctrl = broadcast_per_joint(scn.controller, n, "controller")
+    except ConfigValueError as exc:
+        raise scn.error(exc.key, exc.message) from None
+    except ValueError as exc:
+        raise scn.error("model.name", f"model does not follow the arm conventions: {exc}") from None
+    arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+    c = cfg.constraints
+    q0, qd0 = arr(cfg.initial.q), arr(cfg.initial.qd)
+    b1, b2, qc = arr(c.b1), arr(c.b2), arr(c.q_center)
+    for key, x, centre, bound, unit in (("initial.q", q0, qc, b1, "rad"),
+                                        ("initial.qd", qd0, 0.0, b2, "rad/s")):
+        bad = np.abs(x - centre) > bound
+        if bad.any():
+            i = int(np.argmax(bad))
+            what = "constraints.b1" if key == "initial.q" else "constraints.b2"
+            raise scn.error(key, f"joint {i}: {x[i]:.6g} {unit} is outside the constraint box "
+                                 f"({what} = {bound[i]:.6g})")
+    return Resolved(scn, n, joint_names, cfg, ctrl, q0, qd0, b1, b2, arr(c.tau_d), qc)
+
+
+# ------------------------------------------------------------------------------------ TOML output
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(table: dict) -> str:
+    """Write nested dicts of scalars and lists as TOML (tables after plain keys, None dropped)."""
+    lines: list[str] = []
+
+    def emit(prefix: str, node: dict) -> None:
+        plain = {k: v for k, v in node.items() if not isinstance(v, dict) and v is not None}
+        subs = {k: v for k, v in node.items() if isinstance(v, dict)}
+        if prefix and (plain or not subs):
+            lines.append(f"[{prefix}]")
+        for k, v in plain.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        if prefix and plain:
+            lines.append("")
+        for k, v in subs.items():
+            emit(f"{prefix}.{k}" if prefix else k, v)
+
+    emit("", table)
+    return "\n".join(lines).rstrip() + "\n"
