@@ -1,0 +1,5 @@
+import sys
+
+from blf_mujoco.cli import main
+
+sys.exit(main())

@@ -1,0 +1,150 @@
+"""The ``blf-mujoco`` command.
+
+    blf-mujoco run SCENARIO [--out DIR] [--set dotted.key=value ...] [--quiet]
+    blf-mujoco reproduce [--docs DIR]
+    blf-mujoco list
+
+Exit codes: 0 run ok; 2 invalid input (one line on stderr naming file and key, nothing
+written); 3 a constraint or barrier was breached; 4 the simulation diverged. Runs that end 3 or
+4 still write all their outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from blf_mujoco.errors import ScenarioError
+
+_SUMMARY_ROWS = [
+    ("rms_e1", "rms e1 (rad)"),
+    ("rms_e1_settled", "rms e1, t > settle (rad)"),
+    ("max_abs_e1", "max |e1| (rad)"),
+    ("max_abs_e2", "max |e2| (rad/s)"),
+    ("max_abs_e3", "max |e3| (N m)"),
+    ("max_abs_q", "max |q| (rad)"),
+    ("max_abs_qd", "max |q'| (rad/s)"),
+    ("max_abs_tau", "max |tau| commanded (N m)"),
+    ("saturated_fraction", "saturated fraction"),
+    ("rms_f_tilde_settled", "rms f - f_hat, settled (rad/s^2)"),
+    ("nmse_f_settled", "nmse of f_hat, settled"),
+]
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def summary_table(m: dict, joint_names: list[str]) -> str:
+    """A plain-text table of the headline metrics, one column per joint."""
+    cols = joint_names
+    rows = []
+    for key, label in _SUMMARY_ROWS:
+        if key in m and m[key] is not None:
+            rows.append([label] + [_fmt(v) for v in m[key]])
+    for group, label in (("violations", "violations (steps)"), ("min_margin", "min margin")):
+        for c, vals in m[group].items():
+            rows.append([f"{label} {c}"] + ([_fmt(v) for v in vals] if vals is not None else ["-"] * len(cols)))
+    width0 = max(len(r[0]) for r in rows)
+    widths = [max(len(c), *(len(r[i + 1]) for r in rows)) for i, c in enumerate(cols)]
+    lines = ["  ".join([" " * width0] + [c.rjust(w) for c, w in zip(cols, widths)])]
+    for r in rows:
+        lines.append("  ".join([r[0].ljust(width0)] + [v.rjust(w) for v, w in zip(r[1:], widths)]))
+    return "\n".join(lines)
+
+
+def _progress_bar(total: int, label: str):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=label, unit="step", delay=2.0, mininterval=0.5, leave=False,
+               file=sys.stderr, disable=None)
+    last = [0]
+
+    def update(k: int) -> None:
+        bar.update(k - last[0])
+        last[0] = k
+
+    return bar, update
+
+
+def cmd_run(args) -> int:
+    from blf_mujoco import runner, scenario
+
+    scn = scenario.load(args.scenario, args.set)
+    res = scenario.resolve(scn)
+    setup = runner.build(res)
+    out = Path(args.out) if args.out else Path("runs") / res.cfg.scenario.name
+    bar, update = _progress_bar(res.steps, res.cfg.scenario.name)
+    try:
+        result = runner.simulate(setup, update)
+    finally:
+        bar.close()
+    runner.write_outputs(result, res, out)
+    m = result.metrics
+    if not args.quiet:
+        print(f"{res.cfg.scenario.name}: {m['status']}"
+              + (f" ({m['stop_reason']})" if m["stop_reason"] else "")
+              + f"; {m['t_end']:.3f} s simulated in {m['wall_time_s']:.2f} s "
+                f"({m['realtime_factor']:.1f}x real time), {m['steps']} control steps")
+        print(summary_table(m, res.joint_names))
+        print(f"output: {out}")
+    return runner.EXIT_CODES[m["status"]]
+
+
+def cmd_reproduce(args) -> int:
+    from blf_mujoco import reproduce
+
+    path = reproduce.main(Path(args.docs))
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_list(args) -> int:
+    from blf_mujoco import approximators, controllers, models
+
+    print("models:       " + ", ".join(models.model_names()))
+    print("controllers:  " + ", ".join(controllers.controller_kinds()))
+    print("approximators: " + ", ".join(approximators.approximator_kinds()))
+    root = models.MODELS_DIR.parent / "scenarios"
+    if root.is_dir():
+        print("scenarios:    " + ", ".join(sorted(str(p.relative_to(root.parent)) for p in root.glob("*.toml"))))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="blf-mujoco", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run one scenario and write metrics, time series and plots")
+    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("--out", help="output folder (default runs/<scenario.name>)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key (dotted path; value read as TOML), repeatable")
+    r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r.set_defaults(func=cmd_run)
+    g = sub.add_parser("reproduce", help="rerun the paper's scenarios and rewrite docs/reproduction.md")
+    g.add_argument("--docs", default="docs", help="docs folder (default docs)")
+    g.set_defaults(func=cmd_reproduce)
+    ls = sub.add_parser("list", help="list registered models, controllers, approximators, scenarios")
+    ls.set_defaults(func=cmd_list)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

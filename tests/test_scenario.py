@@ -1,0 +1,118 @@
+"""Scenario validation: every bad input is one line naming the file and key, exit 2, nothing written."""
+
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from blf_mujoco import cli, runner, scenario
+from blf_mujoco.errors import ScenarioError
+from blf_mujoco.scenario import to_toml
+
+
+@pytest.fixture
+def paper(root):
+    return root / "scenarios" / "paper_one_link.toml"
+
+
+def _variant(tmp_path, paper, edit):
+    table = tomllib.loads(paper.read_text())
+    edit(table)
+    p = tmp_path / "variant.toml"
+    p.write_text(to_toml(table))
+    return p
+
+
+def _error(path, overrides=None) -> ScenarioError:
+    with pytest.raises(ScenarioError) as exc:
+        scn = scenario.load(path, overrides)
+        runner.build(scenario.resolve(scn))
+    return exc.value
+
+
+CASES = [
+    ("unknown top-level key", lambda t: t.update(extra={"a": 1}), "extra", "unknown key"),
+    ("unknown nested key", lambda t: t["controller"].update(k4=1.0), "controller.k4", "unknown key"),
+    ("typo in a sim key", lambda t: t["sim"].update(timestpe=0.001), "sim.timestpe", "unknown key"),
+    ("unknown approximator key", lambda t: t["controller"]["approximator"].update(muu=1.0),
+     "controller.approximator.muu", "unknown key"),
+    ("non-positive gain", lambda t: t["controller"].update(k2=0.0), "controller.k2", "greater than 0"),
+    ("negative per-joint entry", lambda t: t["controller"].update(lambda1=[-2.0]), "controller.lambda1[0]",
+     "greater than 0"),
+    ("wrong shape", lambda t: t["controller"].update(k1=[0.5, 0.5]), "controller.k1", "expected 1 values"),
+    ("wrong type", lambda t: t["constraints"].update(b1="wide"), "constraints.b1", "expected a number"),
+    ("bool is not a number", lambda t: t["controller"].update(lambda2=True), "controller.lambda2", "number"),
+    ("missing key", lambda t: t["controller"].pop("k3"), "controller.k3", "missing"),
+    ("unknown controller", lambda t: t["controller"].update(kind="lqr"), "controller.kind", "unknown controller"),
+    ("unknown model", lambda t: t.update(model={"name": "two_headed"}), "model.name", "unknown model"),
+    ("unknown reference kind", lambda t: t["reference"].update(kind="chirp"), "reference", "kind"),
+    ("bad integrator", lambda t: t["sim"].update(integrator="RK4"), "sim.integrator", "Euler"),
+    ("q(0) outside the box", lambda t: t["initial"].update(q=1.2), "initial.q", "outside the constraint box"),
+    ("q'(0) outside the box", lambda t: t["initial"].update(qd=-1.5), "initial.qd", "outside the constraint box"),
+    ("e1(0) outside k1", lambda t: t["initial"].update(q=-0.2), "initial", "e1(0)"),
+    ("e2(0) outside k2", lambda t: t["initial"].update(qd=-0.5), "initial", "e2(0)"),
+    ("paper13 layout on the wrong arm", lambda t: t["controller"]["approximator"].update(layout="explicit"),
+     "controller.approximator.centers", "needs centers"),
+    ("explicit centres of the wrong width",
+     lambda t: t["controller"]["approximator"].update(layout="explicit", centers=[[0.0, 0.0, 0.0]]),
+     "controller.approximator.centers", "rows of 2"),
+    ("settle time past the end", lambda t: t["metrics"].update(settle_time=100.0), "metrics.settle_time", "<"),
+    ("tau_zero with a small k3", lambda t: t["controller"].update(e3_init="tau_zero", k3=0.5),
+     "controller.e3_init", "tau_r(0)"),
+]
+
+
+@pytest.mark.parametrize("label,edit,key,text", CASES, ids=[c[0] for c in CASES])
+def test_invalid_scenarios_name_file_and_key(tmp_path, paper, label, edit, key, text):
+    path = _variant(tmp_path, paper, edit)
+    err = _error(path)
+    assert err.key == key, str(err)
+    assert text in err.message, str(err)
+    assert str(path) in str(err)
+    assert "\n" not in str(err)
+
+
+def test_set_overrides_go_through_the_same_validation(paper):
+    scn = scenario.load(paper, ["controller.k3=5", "sim.t_end=2.5", "scenario.name=short"])
+    assert scn.controller.k3 == 5.0 and scn.cfg.sim.t_end == 2.5 and scn.cfg.scenario.name == "short"
+    err = _error(paper, ["controller.k3=-5"])
+    assert err.key == "controller.k3" and "--set" in str(err)
+    err = _error(paper, ["controller.kk=1"])
+    assert err.key == "controller.kk" and err.message == "unknown key"
+    err = _error(paper, ["sim.t_end.x=1"])
+    assert err.key == "sim.t_end"
+    with pytest.raises(ScenarioError):
+        scenario.load(paper, ["no_equals_sign"])
+
+
+def test_broadcasting_and_resolved_roundtrip(tmp_path, paper):
+    res = scenario.resolve(scenario.load(paper))
+    assert res.controller.k1 == [0.5] and res.cfg.constraints.tau_d == [10.0]
+    p = tmp_path / "resolved.toml"
+    p.write_text(to_toml(res.to_dict()))
+    again = scenario.resolve(scenario.load(p))
+    assert again.to_dict() == res.to_dict()
+
+
+def test_cli_bad_input_exit_2_one_line_nothing_written(tmp_path, paper):
+    bad = _variant(tmp_path, paper, lambda t: t["controller"].update(k1=-1.0))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "blf_mujoco", "run", str(bad), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert str(bad) in lines[0] and "controller.k1" in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content,text", [("[scenario\nname=1", "invalid TOML"), (None, "cannot read")])
+def test_unreadable_files(tmp_path, content, text):
+    p = tmp_path / "s.toml"
+    if content is not None:
+        p.write_text(content)
+    assert cli.main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ScenarioError, match=text):
+        scenario.load(p)
