@@ -75,6 +75,7 @@ def _from_file(filename: str) -> Callable[[], mujoco.MjSpec]:
 
 
 register_model("one_link", "the paper's one-link arm, eq. (44)")(_from_file("one_link.xml"))
+register_model("two_link", "planar two-link arm in a vertical plane")(_from_file("two_link.xml"))
 
 
 def _apply_sim_options(spec: mujoco.MjSpec, timestep: float | None, integrator: str | None) -> None:
