@@ -120,7 +120,25 @@ class RunResult:
     warnings: dict[str, int] = field(default_factory=dict)
 
 
-def simulate(setup: Setup, progress: Callable[[int], None] | None = None) -> RunResult:
+class Observer:
+    """Called every ``every`` control periods, after the step (e.g. a video recorder).
+
+    ``__call__(k, t, setup)`` runs after control period k has been applied, i.e. with the plant at
+    time t = (k + 1) dt. Observers must not change the plant or the controller. ``close()`` is
+    called once when the run ends, however it ends.
+    """
+
+    every: int = 1
+
+    def __call__(self, k: int, t: float, setup: "Setup") -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
+             observers: tuple[Observer, ...] = ()) -> RunResult:
     """Run the closed loop from t = 0 to sim.t_end (or an early stop)."""
     res, plant, controller, reference = setup.resolved, setup.plant, setup.controller, setup.reference
     n, dt, K = res.n, res.control_dt, res.steps
@@ -139,28 +157,35 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None) -> Run
     stop_reason = None
     diverged = None
     wall0 = time.perf_counter()
-    for k in range(K):
-        t = k * dt
-        reference.sample(t, ref)
-        try:
-            controller.compute(t, q, qd, ref, tau)
-        except BarrierBreach as b:
-            tau.fill(np.nan)
+    try:
+        for k in range(K):
+            t = k * dt
+            reference.sample(t, ref)
+            try:
+                controller.compute(t, q, qd, ref, tau)
+            except BarrierBreach as b:
+                tau.fill(np.nan)
+                plant.true_f(f)
+                rec.record(k, t)
+                stop_reason = f"t = {t:.4f} s: {b}"
+                break
             plant.true_f(f)
             rec.record(k, t)
-            stop_reason = f"t = {t:.4f} s: {b}"
-            break
-        plant.true_f(f)
-        rec.record(k, t)
-        if approx is not None:
-            n_active[k] = approx.n_active
-        plant.step(tau, substeps)
-        if k % _DIVERGENCE_CHECK_EVERY == 0:
-            diverged = plant.diverged()
-            if diverged:
-                break
-        if progress is not None and k % 1000 == 0:
-            progress(k)
+            if approx is not None:
+                n_active[k] = approx.n_active
+            plant.step(tau, substeps)
+            if k % _DIVERGENCE_CHECK_EVERY == 0:
+                diverged = plant.diverged()
+                if diverged:
+                    break
+            if progress is not None and k % 1000 == 0:
+                progress(k)
+            for obs in observers:
+                if k % obs.every == 0:
+                    obs(k, (k + 1) * dt, setup)
+    finally:
+        for obs in observers:
+            obs.close()
     diverged = diverged or plant.diverged()
     wall = time.perf_counter() - wall0
 
