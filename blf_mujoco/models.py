@@ -18,6 +18,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from pydantic import Field
+
+from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, StrictModel
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
@@ -32,24 +35,33 @@ _INTEGRATORS = {
 INTEGRATORS = tuple(_INTEGRATORS)
 
 
+class NoParams(StrictModel):
+    """Models without parameters accept an empty ``[model.params]`` only."""
+
+
 @dataclass(frozen=True)
 class ModelEntry:
     name: str
-    builder: Callable[[], mujoco.MjSpec]
+    build: Callable[[StrictModel], mujoco.MjSpec]
+    params: type[StrictModel]
     description: str
+
+    def builder(self, params: StrictModel | None = None) -> mujoco.MjSpec:
+        """A fresh MjSpec (default parameters when ``params`` is None)."""
+        return self.build(params if params is not None else self.params())
 
 
 _REGISTRY: dict[str, ModelEntry] = {}
 
 
-def register_model(name: str, description: str):
-    """Decorator: register ``builder() -> MjSpec`` under ``name``."""
+def register_model(name: str, description: str, params: type[StrictModel] = NoParams):
+    """Decorator: register ``build(params) -> MjSpec`` under ``name``."""
 
-    def deco(builder: Callable[[], mujoco.MjSpec]):
+    def deco(build: Callable[[StrictModel], mujoco.MjSpec]):
         if name in _REGISTRY:
             raise ValueError(f"model {name!r} registered twice")
-        _REGISTRY[name] = ModelEntry(name, builder, description)
-        return builder
+        _REGISTRY[name] = ModelEntry(name, build, params, description)
+        return build
 
     return deco
 
@@ -65,17 +77,118 @@ def get_model(name: str) -> ModelEntry:
         raise KeyError(f"unknown model {name!r}; known: {', '.join(model_names())}") from None
 
 
-def _from_file(filename: str) -> Callable[[], mujoco.MjSpec]:
+def _from_file(filename: str) -> Callable[[StrictModel], mujoco.MjSpec]:
     path = MODELS_DIR / filename
 
-    def builder() -> mujoco.MjSpec:
+    def build(params: StrictModel) -> mujoco.MjSpec:
         return mujoco.MjSpec.from_file(str(path))
 
-    return builder
+    return build
 
 
 register_model("one_link", "the paper's one-link arm, eq. (44)")(_from_file("one_link.xml"))
 register_model("two_link", "planar two-link arm in a vertical plane")(_from_file("two_link.xml"))
+
+
+def _robot(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
+    def build(params: StrictModel) -> mujoco.MjSpec:
+        from blf_mujoco import robots
+
+        return robots.build_spec(name)
+
+    return build
+
+
+for _name, _desc in (("panda", "Franka Panda (7 DOF) from example-robot-data, fingers removed"),
+                     ("xarm7", "UFactory xArm7 (7 DOF) from example-robot-data"),
+                     ("ur5", "Universal Robots UR5 (6 DOF) from example-robot-data")):
+    register_model(_name, _desc)(_robot(_name))
+
+
+class SerialArmParams(StrictModel):
+    """The parametric serial arm (``model.name = "serial_arm"``)."""
+
+    n: int = Field(default=3, ge=1, le=7)  # joints
+    axes: str = Field(default="zyy", pattern="^[xyz]+$")  # joint axes, repeated to length n
+    link_length: PositiveFloat = 0.4  # m, first link; later links scale by length_ratio
+    length_ratio: PositiveFloat = 0.8
+    link_mass: PositiveFloat = 2.0  # kg, first link; later links scale by mass_ratio
+    mass_ratio: PositiveFloat = 0.7
+    link_radius: PositiveFloat = 0.04  # m, for the inertia of each link (solid cylinder)
+    damping: NonNegativeFloat = 0.5  # N m s/rad, every joint
+    armature: NonNegativeFloat = 0.0  # kg m^2, every joint (reflected rotor inertia)
+
+
+@register_model("serial_arm", "parametric serial arm, 1-7 joints", SerialArmParams)
+def build_serial_arm(p: SerialArmParams) -> mujoco.MjSpec:
+    """A chain of n uniform cylindrical links along +z, joint i about axis ``axes[i % len(axes)]``.
+
+    Link i (0-based) has length L_i = link_length * length_ratio^i, mass m_i = link_mass *
+    mass_ratio^i, centre of mass at L_i / 2 and the inertia of a solid cylinder of radius
+    link_radius about its centre. At q = 0 the arm points straight up, so joints about x or y carry
+    gravity as soon as they move.
+    """
+    spec = mujoco.MjSpec()
+    spec.modelname = f"serial_arm_{p.n}"
+    spec.option.timestep = 0.001
+    spec.option.gravity = [0, 0, -9.81]
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 720
+    world = spec.worldbody
+    light = world.add_light()
+    light.name = "key"
+    light.pos = [0.5, -1.5, 3.0]
+    light.dir = [-0.2, 0.5, -1.0]
+    reach = sum(p.link_length * p.length_ratio**i for i in range(p.n))
+    cam = world.add_camera()
+    cam.name = "side"
+    cam.pos = [0.0, -2.2 * reach - 0.5, 0.6 * reach]
+    cam.alt.xyaxes = [1, 0, 0, 0, 0, 1]
+    parent = world
+    axis_vec = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}
+    z = 0.0
+    for i in range(p.n):
+        L = p.link_length * p.length_ratio**i
+        m = p.link_mass * p.mass_ratio**i
+        r = p.link_radius
+        body = parent.add_body()
+        body.name = f"link{i + 1}"
+        body.pos = [0, 0, z]
+        body.mass = m
+        body.ipos = [0, 0, L / 2]
+        ixx = m * (3 * r**2 + L**2) / 12
+        body.inertia = [ixx, ixx, m * r**2 / 2]
+        body.explicitinertial = True
+        joint = body.add_joint()
+        joint.name = f"joint{i + 1}"
+        joint.type = mujoco.mjtJoint.mjJNT_HINGE
+        joint.axis = axis_vec[p.axes[i % len(p.axes)]]
+        joint.damping = [p.damping, 0.0, 0.0]
+        joint.armature = p.armature
+        geom = body.add_geom()
+        geom.name = f"link{i + 1}_visual"
+        geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+        geom.fromto = [0, 0, 0, 0, 0, L]
+        geom.size = [r * 0.8, 0, 0]
+        geom.contype = 0
+        geom.conaffinity = 0
+        geom.density = 0
+        geom.rgba = [0.2 + 0.1 * i, 0.45, 0.8 - 0.08 * i, 1]
+        parent = body
+        z = L
+    for i in range(p.n):
+        act = spec.add_actuator()
+        act.name = f"motor{i + 1}"
+        act.target = f"joint{i + 1}"
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.gear = [1, 0, 0, 0, 0, 0]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [-1.0, 1.0]
+    key = spec.add_key()
+    key.name = "home"
+    key.qpos = [0.0] * p.n
+    return spec
 
 
 def _apply_sim_options(spec: mujoco.MjSpec, timestep: float | None, integrator: str | None) -> None:

@@ -63,9 +63,8 @@ def build(res: Resolved) -> Setup:
     controller's parameters against the model, initial errors outside the barriers).
     """
     scn, cfg = res.scenario, res.cfg
-    entry = models.get_model(cfg.model.name)
-    plant = Plant(models.compile_plant(entry.builder(), res.tau_d, cfg.sim.timestep, cfg.sim.integrator))
-    nominal = NominalModel(models.compile_nominal(entry.builder(), cfg.nominal.mass_scale))
+    plant = Plant(models.compile_plant(res.build_spec(), res.tau_d, cfg.sim.timestep, cfg.sim.integrator))
+    nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
     reference = build_reference(cfg.reference)
     rng = np.random.default_rng(cfg.scenario.seed)
     ctx = ControllerContext(n=res.n, dt=res.control_dt, nominal=nominal, reference=reference,

@@ -45,7 +45,8 @@ class MetaCfg(StrictModel):
 
 
 class ModelCfg(StrictModel):
-    name: str  # a registered model (``blf-mujoco models`` lists them)
+    name: str  # a registered model (``blf-mujoco list`` lists them)
+    params: dict[str, Any] = Field(default_factory=dict)  # the model's own parameters, if any
 
 
 class SimCfg(StrictModel):
@@ -115,6 +116,7 @@ class Scenario:
     source: str  # file path (and overrides) for error messages
     cfg: ScenarioCfg
     controller: StrictModel
+    model_params: StrictModel
 
     def error(self, key: str, message: str) -> ScenarioError:
         return ScenarioError(self.source, key, message)
@@ -122,6 +124,7 @@ class Scenario:
     def to_dict(self) -> dict:
         d = self.cfg.model_dump(mode="python")
         d["controller"] = self.controller.model_dump(mode="python")
+        d["model"]["params"] = self.model_params.model_dump(mode="python")
         return d
 
 
@@ -189,6 +192,8 @@ def from_dict(table: dict, source: str) -> Scenario:
         if cfg.model.name not in models.model_names():
             raise ConfigValueError("model.name", f"unknown model {cfg.model.name!r}; known: "
                                    f"{', '.join(models.model_names())}")
+        model_params = validate_table(models.get_model(cfg.model.name).params, cfg.model.params,
+                                      "model.params")
         steps = cfg.sim.t_end / (cfg.sim.timestep * cfg.sim.control_decimation)
         if steps < 1:
             raise ConfigValueError("sim.t_end", "shorter than one control period")
@@ -196,7 +201,7 @@ def from_dict(table: dict, source: str) -> Scenario:
             raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
     except ConfigValueError as exc:
         raise ScenarioError(source, exc.key, exc.message) from None
-    return Scenario(source, cfg, ctrl)
+    return Scenario(source, cfg, ctrl, model_params)
 
 
 # ------------------------------------------------------------------------------------- resolving
@@ -209,6 +214,7 @@ class Resolved:
     joint_names: list[str]
     cfg: ScenarioCfg  # per-joint fields broadcast to lists of length n
     controller: StrictModel  # likewise
+    model_params: StrictModel
     q0: np.ndarray
     qd0: np.ndarray
     b1: np.ndarray
@@ -227,13 +233,18 @@ class Resolved:
     def to_dict(self) -> dict:
         d = self.cfg.model_dump(mode="python")
         d["controller"] = self.controller.model_dump(mode="python")
+        d["model"]["params"] = self.model_params.model_dump(mode="python")
         return d
+
+    def build_spec(self):
+        """A fresh MjSpec of this scenario's model (call once per compiled instance)."""
+        return models.get_model(self.cfg.model.name).builder(self.model_params)
 
 
 def resolve(scn: Scenario) -> Resolved:
     """Bind the scenario to its model (phase 2): n, per-joint broadcasting, initial state in the box."""
     try:
-        probe = models.compile_nominal(models.get_model(scn.cfg.model.name).builder())
+        probe = models.compile_nominal(models.get_model(scn.cfg.model.name).builder(scn.model_params))
         joint_names = models.check_arm(probe)
         n = len(joint_names)
         cfg = broadcast_per_joint(scn.cfg, n, "")
@@ -254,7 +265,7 @@ def resolve(scn: Scenario) -> Resolved:
             what = "constraints.b1" if key == "initial.q" else "constraints.b2"
             raise scn.error(key, f"joint {i}: {x[i]:.6g} {unit} is outside the constraint box "
                                  f"({what} = {bound[i]:.6g})")
-    return Resolved(scn, n, joint_names, cfg, ctrl, q0, qd0, b1, b2, arr(c.tau_d), qc)
+    return Resolved(scn, n, joint_names, cfg, ctrl, scn.model_params, q0, qd0, b1, b2, arr(c.tau_d), qc)
 
 
 # ------------------------------------------------------------------------------------ TOML output
