@@ -10,6 +10,8 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from blf_mujoco import kernels
+
 
 class RefSample:
     """y_d (rad), y_d' (rad/s), y_d'' (rad/s^2) at one instant, as length-n arrays."""
@@ -33,6 +35,10 @@ class Reference(ABC):
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(A, Y): per-joint bounds on |y_d| and |y_d'| over all t (Assumption 3)."""
 
+    def sinusoid_params(self) -> tuple[np.ndarray, ...] | None:
+        """(amplitude, omega, phase, offset) if this reference is a sinusoid (the compiled loop's form)."""
+        return None
+
 
 class Sinusoid(Reference):
     """y_d,i(t) = offset_i + amplitude_i * sin(omega_i t + phase_i).
@@ -46,39 +52,24 @@ class Sinusoid(Reference):
         self.phase = np.asarray(phase, dtype=float)  # rad
         self.offset = np.asarray(offset, dtype=float)  # rad
         self.n = len(self.amplitude)
-        self._arg = np.zeros(self.n)
-        self._s = np.zeros(self.n)
-        self._c = np.zeros(self.n)
-        self._aw = self.amplitude * self.omega
-        self._aww = -self.amplitude * self.omega**2
 
     def sample(self, t: float, out: RefSample) -> RefSample:
-        np.multiply(self.omega, t, out=self._arg)
-        self._arg += self.phase
-        np.sin(self._arg, out=self._s)
-        np.cos(self._arg, out=self._c)
-        np.multiply(self.amplitude, self._s, out=out.yd)
-        out.yd += self.offset
-        np.multiply(self._aw, self._c, out=out.yd_dot)
-        np.multiply(self._aww, self._s, out=out.yd_ddot)
+        kernels.sinusoid(t, self.amplitude, self.omega, self.phase, self.offset,
+                         out.yd, out.yd_dot, out.yd_ddot)
         return out
 
     def bounds(self):
-        return np.abs(self.offset) + np.abs(self.amplitude), np.abs(self._aw)
+        return np.abs(self.offset) + np.abs(self.amplitude), np.abs(self.amplitude * self.omega)
+
+    def sinusoid_params(self):
+        return self.amplitude, self.omega, self.phase, self.offset
 
 
-class Setpoint(Reference):
-    """Constant y_d = value; y_d' = y_d'' = 0."""
+class Setpoint(Sinusoid):
+    """Constant y_d = value; y_d' = y_d'' = 0 (a sinusoid of zero amplitude)."""
 
     def __init__(self, value):
-        self.value = np.asarray(value, dtype=float)  # rad
-        self.n = len(self.value)
-
-    def sample(self, t: float, out: RefSample) -> RefSample:
-        out.yd[:] = self.value
-        out.yd_dot.fill(0.0)
-        out.yd_ddot.fill(0.0)
-        return out
-
-    def bounds(self):
-        return np.abs(self.value), np.zeros(self.n)
+        value = np.asarray(value, dtype=float)  # rad
+        zeros = np.zeros_like(value)
+        super().__init__(zeros, zeros, zeros, value)
+        self.value = value

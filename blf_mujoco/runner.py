@@ -26,6 +26,7 @@ import numpy as np
 from blf_mujoco import controllers, metrics, models
 from blf_mujoco.constraints import BoxConstraint
 from blf_mujoco.controllers import Controller, ControllerContext
+from blf_mujoco.controllers.blf import breach_from_code
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.plant import NominalModel, Plant
 from blf_mujoco.reference import Reference, RefSample, Setpoint, Sinusoid
@@ -67,10 +68,15 @@ def build(res: Resolved) -> Setup:
     nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
     reference = build_reference(cfg.reference)
     rng = np.random.default_rng(cfg.scenario.seed)
+    centry = controllers.get_controller(res.controller.kind)
+    # Only an oracle controller gets the plant's exact model, compiled from a fresh copy of its spec.
+    oracle = (NominalModel(models.compile_plant(res.build_spec(), res.tau_d, cfg.sim.timestep,
+                                                cfg.sim.integrator)) if centry.oracle else None)
     ctx = ControllerContext(n=res.n, dt=res.control_dt, nominal=nominal, reference=reference,
-                            q_center=res.q_center, b1=res.b1, b2=res.b2, tau_d=res.tau_d, rng=rng)
+                            q_center=res.q_center, b1=res.b1, b2=res.b2, tau_d=res.tau_d, rng=rng,
+                            oracle=oracle)
     try:
-        controller = controllers.get_controller(res.controller.kind).build(res.controller, ctx)
+        controller = centry.build(res.controller, ctx)
         plant.reset(res.q0, res.qd0)
         ref = reference.sample(0.0, RefSample(res.n))
         controller.reset(plant.q.copy(), plant.qd.copy(), ref)
@@ -136,9 +142,25 @@ class Observer:
         pass
 
 
+def engine_for(setup: Setup) -> str:
+    """"compiled" or "python", from ``sim.engine`` and what the compiled loop supports."""
+    from blf_mujoco import fast
+
+    wanted = setup.resolved.cfg.sim.engine
+    reason = fast.eligible(setup)
+    if wanted == "compiled" and reason:
+        raise setup.resolved.scenario.error("sim.engine", f"'compiled' is not available: {reason}")
+    return "python" if wanted == "python" or reason else "compiled"
+
+
 def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
              observers: tuple[Observer, ...] = ()) -> RunResult:
-    """Run the closed loop from t = 0 to sim.t_end (or an early stop)."""
+    """Run the closed loop from t = 0 to sim.t_end (or an early stop).
+
+    Both engines run the same kernels in the same order and fill the same buffers; the compiled
+    one runs whole chunks of control periods without returning to Python (it stops at each
+    progress tick and observer call).
+    """
     res, plant, controller, reference = setup.resolved, setup.plant, setup.controller, setup.reference
     n, dt, K = res.n, res.control_dt, res.steps
     substeps = res.cfg.sim.control_decimation
@@ -150,38 +172,73 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
                "tau_cmd": tau, "f": f}
     sources.update(controller.signals)
     rec = Recorder(K, sources)
-    n_active = np.zeros(K, dtype=np.int32)
+    n_active = np.zeros(K, dtype=np.int64)
+    n_fields = np.zeros(K, dtype=np.int64)
     approx = getattr(controller, "approximator", None)
+    engine = engine_for(setup)
+
+    if engine == "compiled":
+        from blf_mujoco import fast
+
+        loop = fast.CompiledLoop(setup, rec, tau, f, ref, n_active, n_fields)
+        loop.run(0, 0)  # compile (first use in a process) outside the timed loop
 
     stop_reason = None
     diverged = None
     wall0 = time.perf_counter()
     try:
-        for k in range(K):
-            t = k * dt
-            reference.sample(t, ref)
-            try:
-                controller.compute(t, q, qd, ref, tau)
-            except BarrierBreach as b:
-                tau.fill(np.nan)
-                plant.true_f(f)
-                rec.record(k, t)
-                stop_reason = f"t = {t:.4f} s: {b}"
-                break
-            plant.true_f(f)
-            rec.record(k, t)
-            if approx is not None:
-                n_active[k] = approx.n_active
-            plant.step(tau, substeps)
-            if k % _DIVERGENCE_CHECK_EVERY == 0:
+        if engine == "compiled":
+            k = 0
+            while k < K:
+                nxt = min([K, (k // 1000 + 1) * 1000]
+                          + [(k // o.every + (1 if k % o.every else 0)) * o.every + 1 for o in observers])
+                rows, code = loop.run(k, nxt)
+                rec.rows = rows
+                if code > 0:
+                    b = breach_from_code(code, controller)
+                    stop_reason = f"t = {(rows - 1) * dt:.4f} s: {b}"
+                    break
+                if code < 0:
+                    diverged = plant.diverged() or "non-finite state"
+                    break
                 diverged = plant.diverged()
                 if diverged:
                     break
-            if progress is not None and k % 1000 == 0:
-                progress(k)
-            for obs in observers:
-                if k % obs.every == 0:
-                    obs(k, (k + 1) * dt, setup)
+                for obs in observers:
+                    if (rows - 1) % obs.every == 0:
+                        obs(rows - 1, rows * dt, setup)
+                if progress is not None:
+                    progress(rows)
+                k = rows
+        else:
+            for k in range(K):
+                t = k * dt
+                reference.sample(t, ref)
+                try:
+                    controller.compute(t, q, qd, ref, tau)
+                except BarrierBreach as b:
+                    tau.fill(np.nan)
+                    plant.true_f(f)
+                    rec.record(k, t)
+                    if approx is not None:
+                        n_fields[k] = approx.n_neurons
+                    stop_reason = f"t = {t:.4f} s: {b}"
+                    break
+                plant.true_f(f)
+                rec.record(k, t)
+                if approx is not None:
+                    n_active[k] = approx.n_active
+                    n_fields[k] = approx.n_neurons
+                plant.step(tau, substeps)
+                if k % _DIVERGENCE_CHECK_EVERY == 0:
+                    diverged = plant.diverged()
+                    if diverged:
+                        break
+                if progress is not None and k % 1000 == 0:
+                    progress(k)
+                for obs in observers:
+                    if k % obs.every == 0:
+                        obs(k, (k + 1) * dt, setup)
     finally:
         for obs in observers:
             obs.close()
@@ -196,11 +253,13 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
         series = rec.series(rows)
         stop_reason = f"t = {rows * dt:.4f} s: simulation diverged ({diverged})"
     series["n_active"] = n_active[:rows]
+    series["n_fields"] = n_fields[:rows]
     series["tau"] = np.clip(series["tau_cmd"], plant.tau_lo, plant.tau_hi)
     m = metrics.compute(
         series, setup.constraints, settle_time=res.cfg.metrics.settle_time, dt=dt, steps_planned=K,
         stop_reason=stop_reason, diverged=bool(diverged), wall_time_s=wall,
         controller_summary=controller.summary(), warnings=plant.warnings())
+    m["engine"] = engine
     return RunResult(m["status"], stop_reason, series, m, plant.warnings())
 
 

@@ -54,6 +54,7 @@ class SimCfg(StrictModel):
     timestep: PositiveFloat = 0.001  # s, physics step
     integrator: Literal["Euler", "implicit", "implicitfast"] = "Euler"
     control_decimation: int = Field(default=1, ge=1)  # physics steps per control period
+    engine: Literal["auto", "python", "compiled"] = "auto"  # closed loop: see docs/scenarios.md
 
 
 class InitialCfg(StrictModel):

@@ -59,9 +59,9 @@ def test_e3_never_crosses_its_barrier_even_with_huge_xi():
         # e2 within 1e-9 of k2 = 0.6 on either side: |xi| ~ 1e8
         e2 = rng.choice([-1.0, 1.0]) * (0.6 - rng.uniform(1e-12, 1e-9))
         qd = np.array([e2])  # alpha1 = 0 at e1 = 0, y_d' = 0
-        e3_before = c._e3_state.copy()
+        e3_before = c.e3_state.copy()
         c.compute(i * 0.01, q, qd, ref, tau)
-        assert abs(c._e3_state[0]) < k3
+        assert abs(c.e3_state[0]) < k3
         u = c.xi[0] / 1.0  # M = 1
         naive = e3_before[0] + 0.01 * (-7.0 * e3_before[0] - (k3**2 - e3_before[0] ** 2) * u)
         naive_crossed |= abs(naive) >= k3
@@ -88,7 +88,7 @@ def test_e3_update_converges_to_the_ode_of_19():
         for _ in range(int(round(T / h))):
             a = rhs(e3, u); b = rhs(e3 + h / 2 * a, u); cc = rhs(e3 + h / 2 * b, u); d = rhs(e3 + h * cc, u)
             e3 += h / 6 * (a + 2 * b + 2 * cc + d)
-        err = abs(c._e3_state[0] - e3)
+        err = abs(c.e3_state[0] - e3)
         assert err < 50 * dt * abs(e3), (dt, err, e3)
 
 

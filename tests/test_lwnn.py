@@ -63,7 +63,7 @@ def test_projection_lets_entries_leave_the_bound_inwards():
     X = np.array([0.2, -0.1])
     nn.evaluate(X, out)
     nn.update(np.array([-1.0]), 0.001)  # pushes the bias entries inwards
-    assert (nn.theta[nn._active, 0, 0] < 0.5).all()
+    assert nn.na > 0 and (nn.theta[nn.active[: nn.na], 0, 0] < 0.5).all()
 
 
 def test_update_is_eq29():

@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from blf_mujoco import kernels
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
@@ -50,91 +51,102 @@ def grid_centers(dim: int, points: int, half_width: float = 1.0) -> np.ndarray:
 
 
 class LocallyWeightedNN(Approximator):
-    """Locally weighted NN with fixed centres (eqs. 21-30)."""
+    """Locally weighted NN (eqs. 21-30), with fixed centres or fields allocated online.
+
+    Storage is preallocated for ``capacity`` fields; the first ``n_fields`` are in use. With
+    ``w_gen`` set, a new field (radius mu) is placed at the current normalised X whenever no
+    allocated field has w_k(X) > w_gen and capacity is left (as LWPR does); its local model starts
+    as the constant current prediction, so f_hat is continuous at the allocation. Each step only
+    the active fields (w_k > 0) are evaluated and updated. The arithmetic is in
+    :mod:`blf_mujoco.kernels` (shared with the compiled loop).
+    """
 
     def __init__(
         self,
         centers: np.ndarray,
         n_out: int,
-        mu: float | np.ndarray,
+        mu: float,
         eta: float,
         c_theta: float,
         offset: np.ndarray | None = None,
         scale: np.ndarray | None = None,
+        capacity: int | None = None,
+        w_gen: float | None = None,
+        n_in: int | None = None,
     ):
-        self.centers = np.array(centers, dtype=float)  # (N, 2n), normalised units
-        N, d = self.centers.shape
+        centers = np.asarray(centers, dtype=float)
+        if centers.size == 0:
+            if n_in is None:
+                raise ValueError("n_in is needed when starting without centres")
+            centers = centers.reshape(0, n_in)
+        N0, d = centers.shape
         self.n_in = d
         self.n_out = n_out
-        self.mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).copy()  # radii mu_k
-        if (self.mu <= 0).any():
+        self.mu = float(mu)  # radius of every field (normalised X units)
+        if self.mu <= 0:
             raise ValueError("mu must be positive")
-        self._mu2 = self.mu**2
         self.eta = float(eta)  # learning rate of (29)
         self.c_theta = float(c_theta)  # projection bound of (30)
+        self.capacity = int(capacity) if capacity is not None else N0
+        if self.capacity < max(N0, 1):
+            raise ValueError("capacity must hold the initial centres and at least one field")
+        self.w_gen = float(w_gen) if w_gen is not None else 0.0
+        self.allocate = w_gen is not None
         self.offset = np.zeros(d) if offset is None else np.asarray(offset, dtype=float)
         self.scale = np.ones(d) if scale is None else np.asarray(scale, dtype=float)
-        self.theta = np.zeros((N, d + 1, n_out))  # theta_k, (2n+1) x n each
-        # Work arrays.
-        self._x = np.zeros(d)
-        self._diff = np.zeros((N, d))
-        self._d2 = np.zeros(N)
-        self._active = np.zeros(0, dtype=np.intp)
-        self._wbar = np.zeros(0)
-        self._phi = np.zeros((0, d + 1))
+        C = self.capacity
+        self.centers_buf = np.zeros((C, d))
+        self.centers_buf[:N0] = centers
+        self.mu2 = np.full(C, self.mu**2)
+        self.theta_buf = np.zeros((C, d + 1, n_out))  # theta_k, (2n+1) x n each
+        self.nf = np.array([N0], dtype=np.int64)  # fields in use (array: the kernels update it)
+        # Work arrays, reused every step.
+        self.xn = np.zeros(d)
+        self.active = np.zeros(C, dtype=np.int64)
+        self.wbar = np.zeros(C)
+        self.phi = np.zeros((C, d + 1))
+        self.na = 0
+
+    @property
+    def centers(self) -> np.ndarray:
+        return self.centers_buf[: self.nf[0]]
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.theta_buf[: self.nf[0]]
 
     # -------------------------------------------------------------- the maths
     def weights(self, X: np.ndarray) -> np.ndarray:
-        """Normalised weights wbar_k(X) for all k (zeros where no field covers X)."""
+        """Normalised weights wbar_k(X) for all allocated k (zeros where no field covers X)."""
         self.evaluate(X, np.zeros(self.n_out))
-        out = np.zeros(len(self.centers))
-        out[self._active] = self._wbar
+        out = np.zeros(self.nf[0])
+        out[self.active[: self.na]] = self.wbar[: self.na]
         return out
 
     def evaluate(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
-        np.subtract(X, self.offset, out=self._x)
-        self._x /= self.scale
-        np.subtract(self._x, self.centers, out=self._diff)
-        np.einsum("kd,kd->k", self._diff, self._diff, out=self._d2)
-        active = np.flatnonzero(self._d2 < self._mu2)  # w_k > 0 strictly inside the radius
-        self._active = active
-        if active.size == 0:
-            self._wbar = self._wbar[:0]
-            out.fill(0.0)
-            return out
-        w = 1.0 - self._d2[active] / self._mu2[active]
-        w *= w  # (23)
-        w /= w.sum()  # wbar, (24)
-        phi = np.empty((active.size, self.n_in + 1))
-        phi[:, 0] = 1.0
-        phi[:, 1:] = self._diff[active]  # (22)
-        self._wbar = w
-        self._phi = phi
-        np.einsum("k,kij,ki->j", w, self.theta[active], phi, out=out)  # (28)
+        self.na = kernels.lwnn_evaluate(X, self.offset, self.scale, self.centers_buf, self.mu2,
+                                        self.theta_buf, self.nf, self.mu**2, self.allocate,
+                                        self.w_gen, self.xn, self.active, self.wbar, self.phi, out)
         return out
 
     def update(self, xi: np.ndarray, dt: float) -> None:
-        active = self._active
-        if active.size == 0:
-            return
-        # theta_k += dt * eta * wbar_k * phi_k xi^T, then Proj (30) as a clip to the box.
-        step = (dt * self.eta) * self._wbar[:, None, None] * self._phi[:, :, None] * xi[None, None, :]
-        th = self.theta[active] + step
-        np.clip(th, -self.c_theta, self.c_theta, out=th)
-        self.theta[active] = th
+        kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
+                            dt * self.eta, self.c_theta)
 
     @property
     def n_neurons(self) -> int:
-        return len(self.centers)
+        return int(self.nf[0])
 
     @property
     def n_active(self) -> int:
-        return int(self._active.size)
+        return int(self.na)
 
     def summary(self) -> dict:
+        th = self.theta
         return {
             "neurons": self.n_neurons,
-            "theta_at_bound_fraction": float(np.mean(np.abs(self.theta) >= self.c_theta)),
+            "capacity": self.capacity,
+            "theta_at_bound_fraction": float(np.mean(np.abs(th) >= self.c_theta)) if th.size else 0.0,
         }
 
 
@@ -143,13 +155,15 @@ class LocallyWeightedNN(Approximator):
 
 class LWNNParams(StrictModel):
     kind: Literal["lwnn"] = "lwnn"
-    layout: Literal["paper13", "grid", "explicit"] = "grid"
+    layout: Literal["paper13", "grid", "explicit", "online"] = "grid"
     centers: list[list[float]] | None = None  # explicit layout: N x 2n, in (normalised) X units
     grid_points: int = Field(default=3, ge=2)  # grid layout: points per input dimension
     mu: PositiveFloat = 1.5  # radius of every receptive field, X units
     eta: PositiveFloat = 100.0  # learning rate of (29)
     c_theta: PositiveFloat = 0.5  # projection bound of (30)
     normalize: bool = True  # X -> (X - box centre) / box half-width
+    capacity: int = Field(default=200, ge=1)  # online layout: most fields allocated
+    w_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max w_k <= w_gen
 
 
 _KEY = "controller.approximator"
@@ -163,6 +177,8 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
             raise ConfigValueError(f"{_KEY}.layout", f"'paper13' is the one-link layout (2 inputs); "
                                                      f"this arm has {d} inputs")
         centers = paper13_centers()
+    elif p.layout == "online":
+        centers = np.zeros((0, d))
     elif p.layout == "grid":
         if p.grid_points**d > 100_000:
             raise ConfigValueError(f"{_KEY}.grid_points", f"a grid of {p.grid_points}^{d} = "
@@ -179,4 +195,7 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
         raise ConfigValueError(f"{_KEY}.centers", f"centers are only used with layout 'explicit', "
                                f"not {p.layout!r}")
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
-    return LocallyWeightedNN(centers, ctx.n, p.mu, p.eta, p.c_theta, offset=offset, scale=scale)
+    online = p.layout == "online"
+    return LocallyWeightedNN(centers, ctx.n, p.mu, p.eta, p.c_theta, offset=offset, scale=scale,
+                             capacity=p.capacity if online else None,
+                             w_gen=p.w_gen if online else None, n_in=d)

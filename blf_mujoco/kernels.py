@@ -1,0 +1,261 @@
+"""Compiled kernels (numba) shared by the Python and the compiled closed loop.
+
+Every piece of per-step arithmetic of the BLF controller, the locally weighted NN and the
+reference lives here once. The Python objects (:class:`~blf_mujoco.controllers.blf.BLFController`,
+:class:`~blf_mujoco.approximators.lwnn.LocallyWeightedNN`, :class:`~blf_mujoco.reference.Sinusoid`)
+call these kernels one by one; the compiled loop of :mod:`blf_mujoco.fast` calls the very same
+kernels inside one compiled function, so both engines compute identical numbers.
+
+MuJoCo is reached from compiled code through its C API: the shared library that the ``mujoco``
+Python package ships is opened with ctypes (the same library the bindings use, so model and data
+pointers from ``MjModel._address`` / ``MjData._address`` are valid), and numba calls the ctypes
+functions directly. Kernels that call MuJoCo cannot be cached on disk (numba treats ctypes
+functions as dynamic globals); the others are cached.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import math
+import os
+
+import mujoco
+import numpy as np
+from numba import njit
+
+
+def _load_libmujoco() -> ctypes.CDLL:
+    folder = os.path.dirname(mujoco.__file__)
+    candidates = sorted(glob.glob(os.path.join(folder, "libmujoco.so*"))
+                        + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
+                        + glob.glob(os.path.join(folder, "mujoco*.dll")))
+    if not candidates:
+        raise ImportError(f"MuJoCo's shared library was not found in {folder}")
+    return ctypes.CDLL(candidates[0])
+
+
+_lib = _load_libmujoco()
+_vp = ctypes.c_void_p
+
+
+def _fn(name: str, argtypes: list):
+    f = getattr(_lib, name)
+    f.argtypes = argtypes
+    f.restype = None
+    return f
+
+
+mj_step = _fn("mj_step", [_vp, _vp])
+mj_step1 = _fn("mj_step1", [_vp, _vp])
+mj_step2 = _fn("mj_step2", [_vp, _vp])
+mj_kinematics = _fn("mj_kinematics", [_vp, _vp])
+mj_comPos = _fn("mj_comPos", [_vp, _vp])
+mj_crb = _fn("mj_crb", [_vp, _vp])
+mj_factorM = _fn("mj_factorM", [_vp, _vp])
+mj_fullM = _fn("mj_fullM", [_vp, _vp, _vp])
+mj_solveM = _fn("mj_solveM", [_vp, _vp, _vp, _vp, ctypes.c_int])
+
+_Z_MAX = 18.0  # tanh(18) = 1 - 4.6e-16 < 1 in double precision
+
+
+# ------------------------------------------------------------------------------------ reference
+@njit(cache=True)
+def sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
+    """y_d = offset + amp sin(omega t + phase) and its two derivatives (rad, rad/s, rad/s^2)."""
+    for i in range(amp.shape[0]):
+        a = omega[i] * t + phase[i]
+        s = math.sin(a)
+        c = math.cos(a)
+        yd[i] = offset[i] + amp[i] * s
+        yd_dot[i] = amp[i] * omega[i] * c
+        yd_ddot[i] = -amp[i] * omega[i] * omega[i] * s
+
+
+# ------------------------------------------------------------------------------------ BLF law
+@njit(cache=True)
+def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, e1, alpha1, e2, alpha1_dot, xi, s, X):
+    """e1, alpha1 (6), e2, alpha1', xi (11), s (13) and the NN input X = [q, q'].
+
+    Returns 0, or 1 + i if |e1_i| >= k1_i, or 1 + n + i if |e2_i| >= k2_i (also for NaN).
+    """
+    n = q.shape[0]
+    for i in range(n):
+        e1[i] = q[i] - yd[i]
+        if not abs(e1[i]) < k1[i]:
+            return 1 + i
+    for i in range(n):
+        alpha1[i] = yd_dot[i] - lambda1[i] * e1[i]
+        e2[i] = qd[i] - alpha1[i]
+        if not abs(e2[i]) < k2[i]:
+            return 1 + n + i
+    for i in range(n):
+        alpha1_dot[i] = yd_ddot[i] - lambda1[i] * (qd[i] - yd_dot[i])
+        g2 = k2[i] * k2[i] - e2[i] * e2[i]
+        g1 = k1[i] * k1[i] - e1[i] * e1[i]
+        xi[i] = e2[i] / g2
+        s[i] = 0.5 * xi[i] - alpha1_dot[i] + g2 * e1[i] / g1
+        X[i] = q[i]
+        X[n + i] = qd[i]
+    return 0
+
+
+@njit
+def nominal_mass_matrix(m, d, qpos, q, M):
+    """M(q) of the nominal model (kg m^2) into M, and its factorisation inside d."""
+    for i in range(q.shape[0]):
+        qpos[i] = q[i]
+    mj_kinematics(m, d)
+    mj_comPos(m, d)
+    mj_crb(m, d)
+    mj_factorM(m, d)
+    mj_fullM(m, d, M.ctypes.data)
+
+
+@njit
+def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
+               xi, minv_e3, u, k3, decay, k3dt):
+    """tau_r (12), tau = tau_r + e3 (19), then e3 advanced by one period (exact split of (19)).
+
+    The nominal model is evaluated at q (M into ``M``); ``minv_e3`` = M^-1 e3 for scoring.
+    """
+    n = q.shape[0]
+    nominal_mass_matrix(m, d, qpos, q, M)
+    for i in range(n):
+        v[i] = -lambda2 * e2[i] - f_hat[i] - s[i]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += M[i, j] * v[j]
+        tau_r[i] = acc
+        e3[i] = e3_state[i]
+        tau[i] = tau_r[i] + e3[i]
+    mj_solveM(m, d, minv_e3.ctypes.data, e3.ctypes.data, 1)
+    mj_solveM(m, d, u.ctypes.data, xi.ctypes.data, 1)
+    for i in range(n):
+        z = math.atanh(e3_state[i] * decay / k3[i]) - k3dt[i] * u[i]
+        if z > _Z_MAX:
+            z = _Z_MAX
+        elif z < -_Z_MAX:
+            z = -_Z_MAX
+        e3_state[i] = k3[i] * math.tanh(z)
+
+
+# ------------------------------------------------------------------------------------ LWNN
+@njit(cache=True)
+def lwnn_evaluate(X, offset, scale, centers, mu2, theta, nf, mu2_new, allocate, w_gen,
+                  xn, active, wbar, phi, out):
+    """f_hat(X) of the locally weighted NN (21)-(28) into ``out``; returns the number of active fields.
+
+    Only the ``nf[0]`` allocated fields are searched (a contiguous array, no Python objects).
+    If ``allocate`` and no field has w > w_gen and capacity is left, a field is added at X whose
+    local model starts as the constant current prediction, so f_hat does not jump.
+    The active indices, normalised weights and regressors are left in active/wbar/phi for the
+    update.
+    """
+    d = X.shape[0]
+    n_out = out.shape[0]
+    for j in range(d):
+        xn[j] = (X[j] - offset[j]) / scale[j]
+    N = nf[0]
+    na = 0
+    wsum = 0.0
+    wmax = 0.0
+    for k in range(N):
+        acc = 0.0
+        for j in range(d):
+            diff = xn[j] - centers[k, j]
+            acc += diff * diff
+        if acc < mu2[k]:
+            r = 1.0 - acc / mu2[k]
+            w = r * r  # (23)
+            active[na] = k
+            wbar[na] = w
+            na += 1
+            wsum += w
+            if w > wmax:
+                wmax = w
+    for c in range(n_out):
+        out[c] = 0.0
+    for a in range(na):
+        k = active[a]
+        phi[a, 0] = 1.0
+        for j in range(d):
+            phi[a, 1 + j] = xn[j] - centers[k, j]  # (22)
+        wa = wbar[a] / wsum  # (24)
+        wbar[a] = wa
+        for c in range(n_out):
+            acc = 0.0
+            for r_ in range(d + 1):
+                acc += theta[k, r_, c] * phi[a, r_]
+            out[c] += wa * acc  # (28)
+    if allocate and wmax < w_gen and N < centers.shape[0]:
+        for j in range(d):
+            centers[N, j] = xn[j]
+        mu2[N] = mu2_new
+        for r_ in range(d + 1):
+            for c in range(n_out):
+                theta[N, r_, c] = 0.0
+        for c in range(n_out):
+            theta[N, 0, c] = out[c]  # continuous: the new field predicts what the others did
+        nf[0] = N + 1
+        # Re-normalise with the new field (w = 1 at its own centre); f_hat is unchanged.
+        total = wsum + 1.0
+        for a in range(na):
+            wbar[a] = wbar[a] * wsum / total
+        active[na] = N
+        wbar[na] = 1.0 / total
+        phi[na, 0] = 1.0
+        for j in range(d):
+            phi[na, 1 + j] = 0.0
+        na += 1
+    return na
+
+
+@njit(cache=True)
+def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
+    """theta_k += dt eta wbar_k phi_k xi^T for the active fields, then Proj (30) as a clip."""
+    n_out = xi.shape[0]
+    rows = phi.shape[1]
+    for a in range(na):
+        k = active[a]
+        g = dt_eta * wbar[a]
+        for r_ in range(rows):
+            gp = g * phi[a, r_]
+            for c in range(n_out):
+                th = theta[k, r_, c] + gp * xi[c]
+                if th > c_theta:
+                    th = c_theta
+                elif th < -c_theta:
+                    th = -c_theta
+                theta[k, r_, c] = th
+
+
+# ------------------------------------------------------------------------------------ plant
+@njit
+def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
+    """f = M^-1 (qfrc_passive - qfrc_bias) at the state of the last mj_step1 (ground truth)."""
+    for i in range(f.shape[0]):
+        rhs[i] = qfrc_passive[i] - qfrc_bias[i]
+    mj_solveM(m, d, f.ctypes.data, rhs.ctypes.data, 1)
+
+
+@njit
+def plant_step(m, d, ctrl, tau, lo, hi, substeps):
+    """ctrl = clip(tau, lo, hi); mj_step2; substeps - 1 plain steps; mj_step1 for the next period."""
+    for i in range(tau.shape[0]):
+        x = tau[i]
+        if x < lo[i]:
+            x = lo[i]
+        elif x > hi[i]:
+            x = hi[i]
+        ctrl[i] = x
+    mj_step2(m, d)
+    for _ in range(substeps - 1):
+        mj_step(m, d)
+    mj_step1(m, d)
+
+
+def warmup() -> None:
+    """Compile the kernels once (a few seconds on first use in a process)."""
+    from blf_mujoco import fast  # noqa: F401
