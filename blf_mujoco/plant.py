@@ -9,7 +9,8 @@ for *scoring* only: M(q), the bias and passive forces, and from them the true
 (NOTES.md, "Plant and the unknown": the sign that makes (1) and (44) true).
 
 :class:`NominalModel` is the controller's own model instance, compiled separately from the same
-MJCF (possibly perturbed); it gives M(q) and solves M(q) x = y for the control law.
+MJCF (possibly perturbed); it gives M(q), solves M(q) x = y, and gives G(q) and the bias and
+passive forces for the control laws that use a model (PD with gravity compensation, computed torque).
 
 Stepping uses MuJoCo's split step. After :meth:`Plant.reset` and after every :meth:`Plant.step`,
 ``mj_step1`` has run at the current state, so position- and velocity-dependent quantities
@@ -107,10 +108,14 @@ class Plant:
 
 
 class NominalModel:
-    """The controller's model of the arm: M(q) from its own MjModel/MjData, never the plant's.
+    """A controller's model of the arm, from its own MjModel/MjData, never the plant's MjData.
 
     :meth:`update` runs only the position stages needed for the inertia matrix
     (kinematics, com positions, CRB, factorisation); velocities are not used.
+    :meth:`gravity` gives G(q) and :meth:`dynamics` gives M(q) with the bias forces
+    C(q, q') q' + G(q) and the passive forces (joint damping, springs) of this model, so that
+    M q'' + bias - passive = tau. Usually compiled from the (possibly perturbed) nominal spec; the
+    runner also compiles one from the plant's exact spec for controllers registered as oracles.
     """
 
     def __init__(self, model: mujoco.MjModel):
@@ -121,6 +126,7 @@ class NominalModel:
         self.M = np.zeros((self.n, self.n))  # kg m^2, dense copy after update()
         self._x = np.zeros((1, self.n))
         self._y = np.zeros((1, self.n))
+        self._rne = np.zeros(self.n)
 
     def update(self, q: np.ndarray) -> np.ndarray:
         """Compute and factorise M(q); returns the dense M (kg m^2), valid until the next update."""
@@ -132,8 +138,37 @@ class NominalModel:
         mujoco.mj_fullM(self.model, self.data, self.M)
         return self.M
 
+    def gravity(self, q: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """G(q) (N m), the generalised gravity force at rest, written into ``out``.
+
+        Leaves the factorisation of M untouched (it runs no CRB); the data's q' is set to 0.
+        """
+        d = self.data
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_comVel(self.model, d)
+        mujoco.mj_rne(self.model, d, 0, self._rne)
+        out[:] = self._rne
+        return out
+
+    def dynamics(self, q: np.ndarray, qd: np.ndarray, bias: np.ndarray, passive: np.ndarray) -> np.ndarray:
+        """M(q) (returned dense, factorised for :meth:`solve`), and into ``bias`` the Coriolis,
+        centrifugal and gravity forces C(q, q') q' + G(q), into ``passive`` the passive forces
+        (joint damping, springs; -F q' in eq. 1), all in N m: M q'' + bias - passive = tau."""
+        d = self.data
+        d.qpos[:] = q
+        d.qvel[:] = qd
+        mujoco.mj_fwdPosition(self.model, d)
+        mujoco.mj_fwdVelocity(self.model, d)
+        mujoco.mj_fullM(self.model, d, self.M)
+        bias[:] = d.qfrc_bias
+        passive[:] = d.qfrc_passive
+        return self.M
+
     def solve(self, y: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """out = M(q)^-1 y, with the factorisation from the last :meth:`update`."""
+        """out = M(q)^-1 y, with the factorisation from the last :meth:`update` or :meth:`dynamics`."""
         self._y[0] = y
         mujoco.mj_solveM(self.model, self.data, self._x, self._y)
         out[:] = self._x[0]

@@ -4,6 +4,11 @@ A controller sees only what a real robot controller could: the time, the measure
 reference sample, and what its builder handed it (its own nominal model, the constraint set, the
 control period, the run's random generator). It never sees the plant's MjData.
 
+The one exception is declared: a controller registered with ``oracle=True`` also gets
+``ControllerContext.oracle``, a model compiled separately from the plant's exact spec (its
+M(q), bias and passive forces are the true ones). Such a controller is an upper bound for
+comparison only, and says so in its description and its summary (``"oracle": True``).
+
 A controller is added by writing one module that defines a parameter model and a builder and
 registers them with :func:`register_controller`; the runner and the scenario loader find it by
 the ``kind`` a scenario names.
@@ -35,6 +40,8 @@ class ControllerContext:
     b2: np.ndarray  # (n,) velocity bounds (rad/s)
     tau_d: np.ndarray  # (n,) torque bounds (N m)
     rng: np.random.Generator
+    #: The plant's exact model (its own MjData), only for controllers registered with oracle=True.
+    oracle: NominalModel | None = None
 
 
 class Controller(ABC):
@@ -72,18 +79,25 @@ class ControllerEntry:
     params: type[StrictModel]
     build: Callable[[StrictModel, ControllerContext], Controller]
     description: str
+    oracle: bool = False  # gets ControllerContext.oracle (the plant's exact model)
 
 
 _REGISTRY: dict[str, ControllerEntry] = {}
 
 
-def register_controller(kind: str, params: type[StrictModel], description: str):
-    """Decorator: register ``build(params, ctx) -> Controller`` under ``kind``."""
+def register_controller(kind: str, params: type[StrictModel], description: str, oracle: bool = False):
+    """Decorator: register ``build(params, ctx) -> Controller`` under ``kind``.
+
+    ``oracle=True``: the builder gets the plant's exact model as ``ctx.oracle``; the description
+    must say that the controller is an oracle.
+    """
 
     def deco(build):
         if kind in _REGISTRY:
             raise ValueError(f"controller {kind!r} registered twice")
-        _REGISTRY[kind] = ControllerEntry(kind, params, build, description)
+        if oracle and "oracle" not in description.lower():
+            raise ValueError(f"controller {kind!r} uses the plant's model: its description must say 'oracle'")
+        _REGISTRY[kind] = ControllerEntry(kind, params, build, description, oracle)
         return build
 
     return deco
