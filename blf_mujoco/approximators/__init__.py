@@ -1,6 +1,6 @@
 """Online approximators of f(q, q'), behind one interface and a registry."""
 
-from blf_mujoco.approximators import lwnn, zero  # noqa: F401  (register the kinds)
+from blf_mujoco.approximators import lwnn, rbf, zero  # noqa: F401  (register the kinds)
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.approximators.registry import (

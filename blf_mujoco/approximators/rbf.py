@@ -1,0 +1,150 @@
+"""Gaussian RBF network: the standard NN of BLF-NN manipulator designs (He, Chen & Yin, IEEE
+Trans. Cybern. 46, 2016), as the comparison for the locally weighted NN of sect. 3.2.
+
+    S_k(X)   = exp(-||x - c_k||^2 / b^2),   x = (X - offset) / scale (normalised input)
+    f_hat(X) = W^T S(X)                      W is N x n (one weight per neuron and output)
+    W'       = Gamma (S(X) xi^T - sigma W)   (Lyapunov update driven by xi, with sigma-modification)
+
+The update follows from the same Lyapunov argument as (29): with f - f_hat = (W* - W)^T S + eps,
+the term xi^T (W* - W)^T S of V' is cancelled by -tr((W* - W)^T Gamma^-1 W'). sigma > 0 adds the
+leakage of He et al. (bounded W without a projection, at the price of a bias towards 0). With
+``c_w`` set, every entry of W is projected onto [-c_w, c_w] as the LWNN's (30) does (Euler step,
+then clip), which also gives f_hat an a-priori bound |f_hat_j| <= c_w sum_k S_k(X) (used by the
+feasibility check). The discrete update is one Euler step per control period.
+
+Centres lie on a full grid over the normalised box [-1, 1]^(2n), or are given explicitly. The
+same online allocation as the LWNN (place a neuron where none covers X) can reuse the LWNN's
+allocator; for now the layout is fixed.
+
+Unlike the LWNN, every neuron is non-zero everywhere: each step evaluates and updates all N.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from blf_mujoco.approximators.base import Approximator
+from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
+from blf_mujoco.errors import ConfigValueError
+from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, StrictModel
+
+
+def rbf_grid(dim: int, points: int) -> np.ndarray:
+    """A full grid of ``points`` per dimension over [-1, 1]^dim, shape (points**dim, dim)."""
+    axis = np.linspace(-1.0, 1.0, points)
+    mesh = np.meshgrid(*([axis] * dim), indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+class GaussianRBF(Approximator):
+    """f_hat = W^T S(X) with Gaussian S_k and the Lyapunov update W' = Gamma (S xi^T - sigma W)."""
+
+    def __init__(self, centers, n_out: int, width: float, gamma: float, sigma: float = 0.0,
+                 c_w: float | None = None, offset=None, scale=None):
+        self.centers = np.array(centers, dtype=float)  # (N, 2n), normalised units
+        N, d = self.centers.shape
+        if N == 0:
+            raise ValueError("an RBF network needs at least one centre")
+        self.n_in = d
+        self.n_out = n_out
+        self.width = float(width)  # b, normalised units
+        if self.width <= 0:
+            raise ValueError("width must be positive")
+        self.gamma = float(gamma)  # Gamma (scalar gain)
+        self.sigma = float(sigma)  # sigma-modification
+        self.c_w = None if c_w is None else float(c_w)  # projection bound, or none
+        self.offset = np.zeros(d) if offset is None else np.asarray(offset, dtype=float)
+        self.scale = np.ones(d) if scale is None else np.asarray(scale, dtype=float)
+        self.W = np.zeros((N, n_out))
+        self._inv_b2 = 1.0 / self.width**2
+        self._x = np.zeros(d)
+        self._diff = np.zeros((N, d))
+        self.S = np.zeros(N)  # S(X) at the last evaluated X
+
+    def features(self, X: np.ndarray) -> np.ndarray:
+        """S(X) (a copy), for all neurons."""
+        self.evaluate(X, np.zeros(self.n_out))
+        return self.S.copy()
+
+    def evaluate(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
+        np.subtract(X, self.offset, out=self._x)
+        self._x /= self.scale
+        np.subtract(self._x, self.centers, out=self._diff)
+        np.einsum("kd,kd->k", self._diff, self._diff, out=self.S)
+        self.S *= -self._inv_b2
+        np.exp(self.S, out=self.S)
+        np.dot(self.S, self.W, out=out)
+        return out
+
+    def update(self, xi: np.ndarray, dt: float) -> None:
+        g = dt * self.gamma
+        if self.sigma:
+            self.W *= 1.0 - g * self.sigma
+        self.W += g * np.outer(self.S, xi)
+        if self.c_w is not None:
+            np.clip(self.W, -self.c_w, self.c_w, out=self.W)
+
+    def output_bound(self, X: np.ndarray) -> np.ndarray | None:
+        """A bound on |f_hat_j(X)| valid for every W the update can reach, or None if there is none
+        (no projection: W has no a-priori bound)."""
+        if self.c_w is None:
+            return None
+        x = (np.asarray(X, dtype=float) - self.offset) / self.scale
+        d2 = np.sum((x - self.centers) ** 2, axis=1)
+        return np.full(self.n_out, self.c_w * float(np.sum(np.exp(-d2 * self._inv_b2))))
+
+    @property
+    def n_neurons(self) -> int:
+        return len(self.centers)
+
+    def summary(self) -> dict:
+        out = {"neurons": self.n_neurons, "max_abs_weight": float(np.abs(self.W).max())}
+        if self.c_w is not None:
+            out["weights_at_bound_fraction"] = float(np.mean(np.abs(self.W) >= self.c_w))
+        return out
+
+
+# ---------------------------------------------------------------------------------- registration
+
+
+class RBFParams(StrictModel):
+    kind: Literal["rbf"] = "rbf"
+    layout: Literal["grid", "explicit"] = "grid"
+    centers: list[list[float]] | None = None  # explicit layout: N x 2n, in (normalised) X units
+    grid_points: int = Field(default=5, ge=2)  # grid layout: points per input dimension
+    width: PositiveFloat | None = None  # b of exp(-||x - c||^2 / b^2); default: the grid spacing
+    gamma: PositiveFloat = 100.0  # Gamma of the update law
+    sigma: NonNegativeFloat = 0.0  # sigma-modification (leakage)
+    c_w: PositiveFloat | None = None  # projection bound on every weight; none by default
+    normalize: bool = True  # X -> (X - box centre) / box half-width
+
+
+_KEY = "controller.approximator"
+
+
+@register_approximator("rbf", RBFParams, "Gaussian RBF network (He, Chen & Yin 2016), fixed centres")
+def build_rbf(p: RBFParams, ctx: ApproximatorContext) -> GaussianRBF:
+    d = 2 * ctx.n
+    if p.layout == "grid":
+        if p.centers is not None:
+            raise ConfigValueError(f"{_KEY}.centers", "centers are only used with layout 'explicit'")
+        if p.grid_points**d > 100_000:
+            raise ConfigValueError(f"{_KEY}.grid_points", f"a grid of {p.grid_points}^{d} = "
+                                   f"{p.grid_points**d} centres is too large")
+        centers = rbf_grid(d, p.grid_points)
+        width = p.width if p.width is not None else 2.0 / (p.grid_points - 1)
+    else:
+        if p.centers is None:
+            raise ConfigValueError(f"{_KEY}.centers", "layout 'explicit' needs centers")
+        centers = np.asarray(p.centers, dtype=float)
+        if centers.ndim != 2 or centers.shape[1] != d or len(centers) == 0:
+            raise ConfigValueError(f"{_KEY}.centers", f"expected a non-empty list of rows of {d} "
+                                   f"numbers ([q, q'] of this arm)")
+        if p.width is None:
+            raise ConfigValueError(f"{_KEY}.width", "layout 'explicit' needs width")
+        width = p.width
+    offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
+    return GaussianRBF(centers, ctx.n, width, p.gamma, p.sigma, p.c_w, offset=offset, scale=scale)
