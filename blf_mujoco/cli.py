@@ -1,12 +1,15 @@
 """The ``blf-mujoco`` command.
 
     blf-mujoco run SCENARIO [--out DIR] [--set dotted.key=value ...] [--quiet]
+    blf-mujoco compare SCENARIO [--controllers a,b,...] [--out DIR] [--set ...] [--quiet]
+    blf-mujoco check SCENARIO [--set ...] [--epsilon E] [--samples N] [--json FILE]
     blf-mujoco reproduce [--docs DIR]
     blf-mujoco list
 
 Exit codes: 0 run ok; 2 invalid input (one line on stderr naming file and key, nothing
 written); 3 a constraint or barrier was breached; 4 the simulation diverged. Runs that end 3 or
-4 still write all their outputs.
+4 still write all their outputs. ``compare`` and ``check`` exit 0 whatever the runs or the
+verdict (2 for invalid input); ``run`` prints check's one-line verdict first (not with --quiet).
 """
 
 from __future__ import annotations
@@ -78,6 +81,12 @@ def cmd_run(args) -> int:
     scn = scenario.load(args.scenario, args.set)
     res = scenario.resolve(scn)
     setup = runner.build(res)
+    if not args.quiet:
+        from blf_mujoco import feasibility
+
+        report = feasibility.check(scn)
+        if report.applicable:
+            print(report.one_line())
     out = Path(args.out) if args.out else Path("runs") / res.cfg.scenario.name
     bar, update = _progress_bar(res.steps, res.cfg.scenario.name)
     try:
@@ -94,6 +103,34 @@ def cmd_run(args) -> int:
         print(summary_table(m, res.joint_names))
         print(f"output: {out}")
     return runner.EXIT_CODES[m["status"]]
+
+
+def cmd_compare(args) -> int:
+    from blf_mujoco import compare, scenario
+
+    scn = scenario.load(args.scenario, args.set)
+    names = [c.strip() for c in args.controllers.split(",")] if args.controllers else compare.DEFAULT_CONTROLLERS
+    out = Path(args.out) if args.out else Path("runs") / scn.cfg.scenario.name / "compare"
+    command = "blf-mujoco compare " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["compare"] else "blf-mujoco compare"
+    log = (lambda name: None) if args.quiet else (lambda name: print(f"running {name}", file=sys.stderr))
+    results, _ = compare.run(scn, names, out, command, progress=log)
+    if not args.quiet:
+        print((out / "compare.md").read_text().split("## Plots")[0].rstrip())
+        print(f"output: {out}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    import json
+
+    from blf_mujoco import feasibility, metrics, scenario
+
+    scn = scenario.load(args.scenario, args.set)
+    report = feasibility.check(scn, epsilon=args.epsilon, samples=args.samples)
+    print(report.text())
+    if args.json:
+        Path(args.json).write_text(json.dumps(metrics.jsonable(report.to_dict()), indent=2) + "\n")
+    return 0
 
 
 def cmd_reproduce(args) -> int:
@@ -126,6 +163,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scenario key (dotted path; value read as TOML), repeatable")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     r.set_defaults(func=cmd_run)
+    c = sub.add_parser("compare", help="run several controllers on one scenario; write a table and overlay plots")
+    c.add_argument("scenario", help="scenario TOML file")
+    c.add_argument("--controllers", metavar="A,B,...",
+                   help="presets or [compare.<name>] tables (default: blf_lwnn,blf_rbf,blf_none,pd,pd_gravity,"
+                        "ctc_oracle; see docs/compare.md)")
+    c.add_argument("--out", help="output folder (default runs/<scenario.name>/compare)")
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key for every entry (as in run), repeatable")
+    c.add_argument("--quiet", action="store_true", help="print nothing on success")
+    c.set_defaults(func=cmd_compare)
+    k = sub.add_parser("check", help="evaluate the theorem's feasibility condition (35) for a scenario")
+    k.add_argument("scenario", help="scenario TOML file")
+    k.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key (as in run), repeatable")
+    k.add_argument("--epsilon", type=float, default=None,
+                   help="bound on the NN's local approximation error (26) for reading (b); default 0 "
+                        "(sup abs(f) of the nominal model when f_hat = 0)")
+    k.add_argument("--samples", type=int, default=4000, help="random samples for the maxima (default 4000)")
+    k.add_argument("--json", metavar="FILE", help="also write the report as JSON")
+    k.set_defaults(func=cmd_check)
     g = sub.add_parser("reproduce", help="rerun the paper's scenarios and rewrite docs/reproduction.md")
     g.add_argument("--docs", default="docs", help="docs folder (default docs)")
     g.set_defaults(func=cmd_reproduce)

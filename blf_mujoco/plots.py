@@ -1,4 +1,4 @@
-"""The three panels of the paper's Fig. 1, drawn with matplotlib (Agg, headless).
+"""The paper's Fig. 1 panels and the overlays of `compare`, drawn with matplotlib (Agg, headless).
 
     fig1a_errors.png   e1, e2, e3 with their barriers +-k1, +-k2, +-k3
     fig1b_states.png   q, q', tau with the constraints b1, b2, tau_d (and y_d on q)
@@ -83,3 +83,64 @@ def fig1(series: dict[str, np.ndarray], res, out_dir: Path) -> list[Path]:
                               f"{name}: (c) NN approximation error", out_dir / "fig1c_f_tilde.png",
                               height_per_row=2.6))
     return written
+
+
+def overlay(runs: dict[str, dict[str, np.ndarray]], res, out_dir: Path, oracle: set[str] = frozenset(),
+            k1: np.ndarray | None = None) -> list[Path]:
+    """Overlay plots of several runs of one scenario (``blf-mujoco compare``), one column per joint:
+
+        compare_e1.png      e1 = q - y_d (with +-k1 when every BLF entry has the same k1), and abs(e1), log scale
+        compare_tau.png     commanded tau with +-tau_d
+        compare_states.png  q with y_d and the box q_center +- b1; q' with +-b2
+
+    Runs may have different lengths (a breached run stops early). Oracle entries are dashed.
+    """
+    n = res.n
+    cols = min(n, _MAX_COLS)
+    name = res.cfg.scenario.name
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    style = {r: (colors[i % len(colors)], "--" if r in oracle else "-") for i, r in enumerate(runs)}
+
+    def fig(rows, title, path):
+        f, axes = plt.subplots(len(rows), cols, figsize=(max(6.0, 3.8 * cols), 2.3 * len(rows) + 0.8),
+                               sharex=True, squeeze=False)
+        for r, (label, key, bound, center) in enumerate(rows):
+            for j in range(cols):
+                ax = axes[r, j]
+                for run, s in runs.items():
+                    y = s["q"] - s["yd"] if key in ("e1", "abs_e1") else s[key]
+                    if key == "abs_e1":
+                        y = np.maximum(np.abs(y), 1e-12)
+                    c, ls = style[run]
+                    ax.plot(s["t"], y[:, j], color=c, ls=ls, lw=1.0,
+                            label=run + (" (oracle)" if run in oracle else ""))
+                if key == "q":
+                    s0 = max(runs.values(), key=lambda s: len(s["t"]))
+                    ax.plot(s0["t"], s0["yd"][:, j], "k:", lw=1.0, label="y_d")
+                if bound is not None:
+                    c0 = 0.0 if center is None else center[j]
+                    ax.axhline(c0 + bound[j], color="r", ls="--", lw=0.8)
+                    ax.axhline(c0 - bound[j], color="r", ls="--", lw=0.8, label="bound")
+                if key == "abs_e1":
+                    ax.set_yscale("log")
+                if j == 0:
+                    ax.set_ylabel(label)
+                if r == 0 and n > 1:
+                    ax.set_title(f"joint {j + 1}", fontsize=9)
+                if r == len(rows) - 1:
+                    ax.set_xlabel("t (s)")
+                ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, loc="upper right")
+        f.suptitle(f"{name}: {title}", fontsize=10)
+        f.tight_layout()
+        f.savefig(path, dpi=110)
+        plt.close(f)
+        return path
+
+    return [
+        fig([("e1 (rad)", "e1", k1, None), ("abs(e1) (rad)", "abs_e1", None, None)],
+            "tracking error e1 = q - y_d", out_dir / "compare_e1.png"),
+        fig([("tau (N m)", "tau_cmd", res.tau_d, None)], "commanded torque", out_dir / "compare_tau.png"),
+        fig([("q (rad)", "q", res.b1, res.q_center), ("q' (rad/s)", "qd", res.b2, None)],
+            "states and constraints", out_dir / "compare_states.png"),
+    ]

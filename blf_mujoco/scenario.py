@@ -108,6 +108,9 @@ class ScenarioCfg(StrictModel):
     controller: dict[str, Any]
     metrics: MetricsCfg = MetricsCfg()
     output: OutputCfg = OutputCfg()
+    #: ``blf-mujoco compare``: per preset name, a controller table (overrides of a preset, or a new
+    #: entry with its own ``kind``); validated when compare uses it (blf_mujoco/compare.py).
+    compare: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
 
 @dataclass

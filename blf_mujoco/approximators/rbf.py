@@ -88,13 +88,14 @@ class GaussianRBF(Approximator):
             np.clip(self.W, -self.c_w, self.c_w, out=self.W)
 
     def output_bound(self, X: np.ndarray) -> np.ndarray | None:
-        """A bound on |f_hat_j(X)| valid for every W the update can reach, or None if there is none
-        (no projection: W has no a-priori bound)."""
+        """c_w sum_k S_k(X): a bound on |f_hat_j(X)| for every W the projected update can reach, for
+        X of shape (..., 2n); result (..., n). None without projection (W has no a-priori bound)."""
         if self.c_w is None:
             return None
         x = (np.asarray(X, dtype=float) - self.offset) / self.scale
-        d2 = np.sum((x - self.centers) ** 2, axis=1)
-        return np.full(self.n_out, self.c_w * float(np.sum(np.exp(-d2 * self._inv_b2))))
+        d2 = np.sum((x[..., None, :] - self.centers) ** 2, axis=-1)
+        total = self.c_w * np.sum(np.exp(-d2 * self._inv_b2), axis=-1)
+        return np.repeat(total[..., None], self.n_out, axis=-1)
 
     @property
     def n_neurons(self) -> int:
