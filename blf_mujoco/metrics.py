@@ -40,6 +40,7 @@ def compute(
     wall_time_s: float,
     controller_summary: dict,
     warnings: dict[str, int],
+    period: float | None = None,
 ) -> dict:
     t = series["t"]
     steps = len(t)
@@ -102,8 +103,20 @@ def compute(
             eff = f_tilde + series["minv_e3"][settled]
             m["rms_f_tilde_eff_settled"] = _lst(_rms(eff))
         m["rms_f_settled"] = _lst(_rms(f))
+    if period is not None:
+        # Per period of the reference: does learning make the second period better than the first?
+        k = int(np.floor(t[-1] / period + 1e-9)) if steps else 0
+        windows = [(t >= p * period) & (t < (p + 1) * period) for p in range(max(k, 0) + 1)]
+        windows = [w for w in windows if w.any()]
+        m["reference_period"] = float(period)
+        m["rms_e1_by_period"] = [_lst(_rms(e1[w])) for w in windows]
+        if "f_hat" in series:
+            ft = series["f"] - series["f_hat"]
+            m["rms_f_tilde_by_period"] = [_lst(_rms(ft[w])) for w in windows]
     if "n_active" in series and len(series["n_active"]):
         m["active_fields_mean"] = float(np.mean(series["n_active"]))
+    if "n_fields" in series and len(series["n_fields"]):
+        m["fields_final"] = int(series["n_fields"][-1])
     m.update({k: v for k, v in controller_summary.items()})
     m["mujoco_warnings"] = dict(warnings)
     m["wall_time_s"] = float(wall_time_s)

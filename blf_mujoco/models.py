@@ -90,11 +90,17 @@ register_model("one_link", "the paper's one-link arm, eq. (44)")(_from_file("one
 register_model("two_link", "planar two-link arm in a vertical plane")(_from_file("two_link.xml"))
 
 
+class RobotParams(StrictModel):
+    """Parameters of the example-robot-data arms."""
+
+    armature: NonNegativeFloat = 0.0  # kg m^2, added to every arm joint (rotor inertia the URDF omits)
+
+
 def _robot(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
-    def build(params: StrictModel) -> mujoco.MjSpec:
+    def build(params: RobotParams) -> mujoco.MjSpec:
         from blf_mujoco import robots
 
-        return robots.build_spec(name)
+        return robots.build_spec(name, armature=params.armature)
 
     return build
 
@@ -102,7 +108,7 @@ def _robot(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
 for _name, _desc in (("panda", "Franka Panda (7 DOF) from example-robot-data, fingers removed"),
                      ("xarm7", "UFactory xArm7 (7 DOF) from example-robot-data"),
                      ("ur5", "Universal Robots UR5 (6 DOF) from example-robot-data")):
-    register_model(_name, _desc)(_robot(_name))
+    register_model(_name, _desc, RobotParams)(_robot(_name))
 
 
 class SerialArmParams(StrictModel):

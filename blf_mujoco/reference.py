@@ -39,6 +39,10 @@ class Reference(ABC):
         """(amplitude, omega, phase, offset) if this reference is a sinusoid (the compiled loop's form)."""
         return None
 
+    def period(self) -> float | None:
+        """The common period (s) of every moving joint, or None if there is none."""
+        return None
+
 
 class Sinusoid(Reference):
     """y_d,i(t) = offset_i + amplitude_i * sin(omega_i t + phase_i).
@@ -63,6 +67,13 @@ class Sinusoid(Reference):
 
     def sinusoid_params(self):
         return self.amplitude, self.omega, self.phase, self.offset
+
+    def period(self):
+        moving = (self.amplitude != 0) & (self.omega != 0)
+        if not moving.any():
+            return None
+        w = np.abs(self.omega[moving])
+        return float(2 * np.pi / w[0]) if np.allclose(w, w[0]) else None
 
 
 class Setpoint(Sinusoid):

@@ -135,8 +135,8 @@ def prepared_urdf(name: str) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def build_spec(name: str) -> mujoco.MjSpec:
-    """A fresh MjSpec of the robot (steps 1-5)."""
+def build_spec(name: str, armature: float = 0.0) -> mujoco.MjSpec:
+    """A fresh MjSpec of the robot (steps 1-5); ``armature`` (kg m^2) is added to every arm joint."""
     robot = ROBOTS[name]
     spec = mujoco.MjSpec.from_string(prepared_urdf(name))
     spec.modelname = name
@@ -150,6 +150,7 @@ def build_spec(name: str) -> mujoco.MjSpec:
     for jn in robot.arm_joints:
         j = spec.joint(jn)
         j.frictionloss = 0.0
+        j.armature = armature
         act = spec.add_actuator()
         act.name = f"motor_{jn}"
         act.target = jn
