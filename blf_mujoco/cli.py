@@ -1,6 +1,7 @@
 """The ``blf-mujoco`` command.
 
     blf-mujoco run SCENARIO [--out DIR] [--set dotted.key=value ...] [--quiet]
+                   [--video FILE.mp4] [--fps FPS] [--size WxH]
     blf-mujoco compare SCENARIO [--controllers a,b,...] [--out DIR] [--set ...] [--quiet]
     blf-mujoco check SCENARIO [--set ...] [--epsilon E] [--samples N] [--json FILE]
     blf-mujoco reproduce [--docs DIR]
@@ -15,6 +16,8 @@ verdict (2 for invalid input); ``run`` prints check's one-line verdict first (no
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 from pathlib import Path
 
@@ -78,7 +81,7 @@ def _progress_bar(total: int, label: str):
 def cmd_run(args) -> int:
     from blf_mujoco import runner, scenario
 
-    scn = scenario.load(args.scenario, args.set)
+    scn = scenario.load(args.scenario, args.set + _video_overrides(args))
     res = scenario.resolve(scn)
     setup = runner.build(res)
     if not args.quiet:
@@ -88,9 +91,14 @@ def cmd_run(args) -> int:
         if report.applicable:
             print(report.one_line())
     out = Path(args.out) if args.out else Path("runs") / res.cfg.scenario.name
+    recorder = None
+    if res.cfg.video.enabled:  # set up (backend, encoder) before the run: errors are one line
+        from blf_mujoco import video
+
+        recorder = video.recorder_for(setup, out, log=lambda msg: print(msg, file=sys.stderr))
     bar, update = _progress_bar(res.steps, res.cfg.scenario.name)
     try:
-        result = runner.simulate(setup, update)
+        result = runner.simulate(setup, update, observers=(recorder,) if recorder else ())
     finally:
         bar.close()
     runner.write_outputs(result, res, out)
@@ -102,7 +110,28 @@ def cmd_run(args) -> int:
                 f"({m['realtime_factor']:.1f}x real time), {m['steps']} control steps")
         print(summary_table(m, res.joint_names))
         print(f"output: {out}")
+        if recorder is not None:
+            print(f"video: {recorder.describe()}")
     return runner.EXIT_CODES[m["status"]]
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    if not sep or not w.isdigit() or not h.isdigit():
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 960x540, got {text!r}")
+    return int(w), int(h)
+
+
+def _video_overrides(args) -> list[str]:
+    """``--video/--fps/--size`` as ``[video]`` overrides, validated with the scenario's schema."""
+    out = []
+    if getattr(args, "video", None):
+        out += ["video.enabled=true", f"video.file={json.dumps(str(Path(args.video).resolve()))}"]
+    if getattr(args, "fps", None) is not None:
+        out.append(f"video.fps={args.fps!r}")
+    if getattr(args, "size", None) is not None:
+        out += [f"video.width={args.size[0]}", f"video.height={args.size[1]}"]
+    return out
 
 
 def cmd_compare(args) -> int:
@@ -162,6 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (dotted path; value read as TOML), repeatable")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r.add_argument("--video", metavar="FILE.mp4",
+                   help="render the run offscreen into this MP4 (H.264); same as [video] enabled/file")
+    r.add_argument("--fps", type=float, help="video frames per simulated second (default 30)")
+    r.add_argument("--size", type=_size, metavar="WxH", help="video frame size in pixels (default 960x540)")
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("compare", help="run several controllers on one scenario; write a table and overlay plots")
     c.add_argument("scenario", help="scenario TOML file")
@@ -191,8 +224,25 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _mujoco_import_error() -> str | None:
+    """MuJoCo loads the OpenGL backend that MUJOCO_GL names when it is imported: a broken one (e.g.
+    MUJOCO_GL=osmesa without libOSMesa) fails every command, so say so in one line."""
+    try:
+        import mujoco  # noqa: F401
+    except Exception as exc:  # noqa: BLE001
+        gl = os.environ.get("MUJOCO_GL")
+        why = (str(exc).strip().splitlines() or [""])[-1]
+        return (f"cannot import mujoco" + (f" with MUJOCO_GL={gl} (unset it or choose egl/osmesa)" if gl else "")
+                + f": {type(exc).__name__}: {why}")
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    failed = _mujoco_import_error()
+    if failed:
+        print(f"error: {failed}", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
     except ScenarioError as exc:

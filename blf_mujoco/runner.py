@@ -288,7 +288,12 @@ def run_scenario(scn: Scenario, out_dir: Path | None, progress=None) -> tuple[Re
     before anything is written."""
     res = resolve(scn)
     setup = build(res)
-    result = simulate(setup, progress)
+    observers = ()
+    if res.cfg.video.enabled and out_dir is not None:  # [video]: set up before the run
+        from blf_mujoco import video
+
+        observers = (video.recorder_for(setup, out_dir),)
+    result = simulate(setup, progress, observers)
     if out_dir is not None:
         write_outputs(result, res, out_dir)
     return res, result

@@ -97,6 +97,20 @@ class OutputCfg(StrictModel):
     plots: bool = True  # write the Fig. 1 panels
 
 
+class VideoCfg(StrictModel):
+    """An MP4 rendered offscreen while the run goes (``blf_mujoco.video``; docs/video.md)."""
+
+    enabled: bool = False
+    file: str = "video.mp4"  # relative to the run's output folder (or absolute); must end in .mp4
+    fps: float = Field(default=30.0, gt=0, le=240)  # frames per simulated second (rounded to whole control periods)
+    width: int = Field(default=960, ge=160, le=3840, multiple_of=2)  # px, whole frame (scene + panel)
+    height: int = Field(default=540, ge=120, le=2160, multiple_of=2)  # px
+    camera: str = "auto"  # "auto", "free" or a camera name of the model
+    ghost: bool = True  # translucent arm at q = y_d(t)
+    trail: NonNegativeFloat = 2.0  # s of end-effector trail (reference and actual); 0: none
+    panel: bool = True  # side panel with t, |e1| against k1 and |tau| against tau_d
+
+
 class ScenarioCfg(StrictModel):
     scenario: MetaCfg
     model: ModelCfg
@@ -108,6 +122,7 @@ class ScenarioCfg(StrictModel):
     controller: dict[str, Any]
     metrics: MetricsCfg = MetricsCfg()
     output: OutputCfg = OutputCfg()
+    video: VideoCfg = VideoCfg()
     #: ``blf-mujoco compare``: per preset name, a controller table (overrides of a preset, or a new
     #: entry with its own ``kind``); validated when compare uses it (blf_mujoco/compare.py).
     compare: dict[str, dict[str, Any]] = Field(default_factory=dict)
@@ -203,6 +218,8 @@ def from_dict(table: dict, source: str) -> Scenario:
             raise ConfigValueError("sim.t_end", "shorter than one control period")
         if cfg.metrics.settle_time >= cfg.sim.t_end:
             raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
+        if not cfg.video.file.lower().endswith(".mp4"):
+            raise ConfigValueError("video.file", f"must end in .mp4 (H.264 in MP4), got {cfg.video.file!r}")
     except ConfigValueError as exc:
         raise ScenarioError(source, exc.key, exc.message) from None
     return Scenario(source, cfg, ctrl, model_params)
