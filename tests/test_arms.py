@@ -1,0 +1,129 @@
+"""Arms from 2 to 7 DOF: the robot models, the serial arm, online allocation, and closed loops."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from blf_mujoco import models, robots, runner, scenario
+from blf_mujoco.approximators.lwnn import LocallyWeightedNN
+from blf_mujoco.plant import Plant
+
+
+@pytest.mark.parametrize("name,n", [("panda", 7), ("xarm7", 7), ("ur5", 6)])
+def test_robot_models_have_exactly_the_arm(name, n):
+    model = models.compile_plant(models.get_model(name).builder(), np.arange(1.0, n + 1))
+    assert model.nq == model.nv == model.nu == n
+    assert model.neq == 0  # the fingers' mimic equality went with the fingers
+    assert [model.joint(i).name for i in range(n)] == list(robots.ROBOTS[name].arm_joints)
+    np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], np.arange(1.0, n + 1))
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert (model.dof_frictionloss == 0).all()
+    assert model.nmesh > 0 and model.camera("side") is not None and model.nkey == 1
+    assert "finger" not in " ".join(model.body(i).name for i in range(model.nbody))
+
+
+def test_inertia_report_flags_the_ur5_wrists():
+    report = robots.inertia_report(models.compile_nominal(models.get_model("ur5").builder()))
+    flagged = {r["body"] for r in report if r["issues"]}
+    assert {"wrist_1_link", "wrist_2_link", "wrist_3_link"} <= flagged
+    assert "upper_arm_link" not in flagged
+
+
+def test_inertia_report_passes_a_uniform_rod():
+    report = robots.inertia_report(models.compile_nominal(models.get_model("two_link").builder()))
+    assert report and not any(r["issues"] for r in report)
+
+
+@pytest.mark.parametrize("n", range(1, 8))
+def test_serial_arm_any_n_steps_one_second_without_warning(n):
+    entry = models.get_model("serial_arm")
+    plant = Plant(models.compile_plant(entry.builder(entry.params(n=n)), np.full(n, 5.0)))
+    plant.reset(np.full(n, 0.2), np.zeros(n))
+    for _ in range(1000):
+        plant.step(np.zeros(n))
+    assert plant.n == n and plant.warnings() == {}
+
+
+def test_robot_armature_parameter():
+    entry = models.get_model("xarm7")
+    m = models.compile_nominal(entry.builder(entry.params(armature=0.02)))
+    np.testing.assert_allclose(m.dof_armature, 0.02)
+
+
+# ------------------------------------------------------------------------------ online allocation
+def _online(capacity=5, w_gen=0.2, mu=0.5):
+    return LocallyWeightedNN(np.zeros((0, 2)), 1, mu, 1.0, 10.0, capacity=capacity, w_gen=w_gen, n_in=2)
+
+
+def test_online_allocation_places_fields_where_the_state_goes():
+    nn = _online()
+    out = np.zeros(1)
+    nn.evaluate(np.array([0.0, 0.0]), out)
+    assert nn.n_neurons == 1 and np.allclose(nn.centers[0], [0, 0]) and out[0] == 0.0
+    nn.evaluate(np.array([0.1, 0.0]), out)  # w = (1 - 0.04)^2 > w_gen: no new field
+    assert nn.n_neurons == 1
+    nn.evaluate(np.array([0.45, 0.0]), out)  # w = (1 - 0.81)^2 = 0.036 < w_gen
+    assert nn.n_neurons == 2
+    for x in np.linspace(-3, 3, 40):
+        nn.evaluate(np.array([x, -x]), out)
+    assert nn.n_neurons == 5  # capacity
+
+
+def test_allocation_keeps_f_hat_continuous():
+    nn = _online(capacity=10)
+    out = np.zeros(1)
+    nn.evaluate(np.array([0.0, 0.0]), out)
+    nn.theta[0] = [[2.0], [1.0], [-1.0]]
+    before = np.zeros(1)
+    X = np.array([0.44, 0.0])
+    # the prediction of the existing field at X, computed by hand: theta^T [1, X - c]
+    expected = 2.0 + 0.44
+    nn.evaluate(X, out)
+    assert nn.n_neurons == 2
+    assert np.isclose(out[0], expected)
+    nn.evaluate(X, before)
+    assert np.isclose(before[0], expected)  # same value with the new field in place
+
+
+def test_only_active_fields_are_updated():
+    nn = _online(capacity=3, mu=0.3)
+    out = np.zeros(1)
+    for x in (-1.0, 0.0, 1.0):
+        nn.evaluate(np.array([x, 0.0]), out)
+    assert nn.n_neurons == 3
+    snapshot = nn.theta.copy()
+    nn.evaluate(np.array([1.05, 0.0]), out)
+    nn.update(np.array([5.0]), 0.01)
+    changed = np.abs(nn.theta - snapshot).sum(axis=(1, 2)) > 0
+    assert changed.tolist() == [False, False, True]
+
+
+# ------------------------------------------------------------------------------ closed loops
+ARM_SCENARIOS = ["panda_sine", "xarm7_sine", "ur5_sine", "serial_arm4_sine", "panda_model_error"]
+
+
+@pytest.mark.parametrize("name", ARM_SCENARIOS)
+def test_arm_keeps_every_constraint_and_learns(root, name):
+    scn = scenario.load(root / "scenarios" / f"{name}.toml")
+    res, r = runner.run_scenario(scn, None)
+    m = r.metrics
+    assert m["status"] == "ok", m["stop_reason"]
+    assert m["engine"] == "compiled"
+    per = [np.sqrt(np.mean(np.square(v))) for v in m["rms_e1_by_period"]]
+    assert len(per) == 3
+    assert per[1] < 0.85 * per[0], per  # the second period is clearly better than the first
+    ft = [np.sqrt(np.mean(np.square(v))) for v in m["rms_f_tilde_by_period"]]
+    assert ft[2] < 0.7 * ft[0], ft  # f - f_hat shrinks
+    assert 1 <= m["neurons"] <= 200
+
+
+@pytest.mark.parametrize("name", ["panda_sine", "ur5_sine"])
+def test_the_nn_beats_the_no_nn_ablation_on_real_arms(root, name):
+    path = root / "scenarios" / f"{name}.toml"
+    _, with_nn = runner.run_scenario(scenario.load(path), None)
+    _, no_nn = runner.run_scenario(scenario.load(path, ['controller.approximator={kind="none"}']), None)
+    if no_nn.metrics["status"] == "ok":
+        assert with_nn.metrics["rms_e1"][0] < no_nn.metrics["rms_e1"][0]
+        assert np.mean(with_nn.metrics["rms_e1"]) < 0.3 * np.mean(no_nn.metrics["rms_e1"])
+    else:  # without the NN the barrier gives way
+        assert no_nn.metrics["status"] == "breached"
