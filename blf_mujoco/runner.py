@@ -244,7 +244,23 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
             obs.close()
     diverged = diverged or plant.diverged()
     wall = time.perf_counter() - wall0
+    result = finish(setup, rec, {"n_active": n_active, "n_fields": n_fields}, stop_reason, diverged,
+                    wall, controller)
+    result.metrics["engine"] = engine
+    return result
 
+
+def finish(setup: Setup, rec: Recorder, counters: dict[str, np.ndarray], stop_reason: str | None,
+           diverged: str | None, wall: float, controller: Controller | None) -> RunResult:
+    """Series and metrics of a finished run from its records: the one path from records to
+    metrics, for both engines and for the dm_control task (:mod:`blf_mujoco.envs`).
+
+    ``counters`` are per-step integer columns (full length; cut to the rows kept). A diverged
+    run keeps the rows before its first non-finite state. ``controller`` (None for an agent that
+    is not one of ours) gives the summary.
+    """
+    res, plant, reference = setup.resolved, setup.plant, setup.reference
+    dt = res.control_dt
     rows = rec.rows
     series = rec.series(rows)
     if diverged:
@@ -252,14 +268,14 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
         rows = int(np.argmin(finite)) if not finite.all() else rows
         series = rec.series(rows)
         stop_reason = f"t = {rows * dt:.4f} s: simulation diverged ({diverged})"
-    series["n_active"] = n_active[:rows]
-    series["n_fields"] = n_fields[:rows]
+    for name, column in counters.items():
+        series[name] = column[:rows]
     series["tau"] = np.clip(series["tau_cmd"], plant.tau_lo, plant.tau_hi)
     m = metrics.compute(
-        series, setup.constraints, settle_time=res.cfg.metrics.settle_time, dt=dt, steps_planned=K,
+        series, setup.constraints, settle_time=res.cfg.metrics.settle_time, dt=dt, steps_planned=res.steps,
         stop_reason=stop_reason, diverged=bool(diverged), wall_time_s=wall,
-        controller_summary=controller.summary(), warnings=plant.warnings())
-    m["engine"] = engine
+        controller_summary=controller.summary() if controller is not None else {},
+        warnings=plant.warnings(), period=reference.period())
     return RunResult(m["status"], stop_reason, series, m, plant.warnings())
 
 
