@@ -24,7 +24,7 @@ from blf_mujoco.controllers.blf import BLFController
 
 #: Names of the recorded signals the compiled loop writes, in the order of its ``rec`` tuple.
 REC_NAMES = ("q", "qd", "yd", "yd_dot", "yd_ddot", "tau_cmd", "f", "e1", "e2", "e3", "alpha1", "xi",
-             "tau_r", "f_hat", "minv_e3")
+             "tau_r", "f_hat", "minv_e3", "q_meas", "qd_meas", "tau_applied")
 
 
 def eligible(setup) -> str | None:
@@ -41,11 +41,14 @@ def eligible(setup) -> str | None:
 
 @njit
 def _row(k, t, rec, q, qd, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, tau_r, f_hat, minv_e3,
-         n_active, na, n_fields, nf):
+         qm, qdm, tau_applied, n_active, na, n_fields, nf):
     (r_t, r_q, r_qd, r_yd, r_ydd, r_yddd, r_tau, r_f, r_e1, r_e2, r_e3, r_a1, r_xi, r_taur, r_fh,
-     r_me3) = rec
+     r_me3, r_qm, r_qdm, r_tap) = rec
     r_t[k] = t
     for i in range(q.shape[0]):
+        r_qm[k, i] = qm[i]
+        r_qdm[k, i] = qdm[i]
+        r_tap[k, i] = tau_applied[i]
         r_q[k, i] = q[i]
         r_qd[k, i] = qd[i]
         r_yd[k, i] = yd[i]
@@ -66,10 +69,11 @@ def _row(k, t, rec, q, qd, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, 
 
 
 @njit
-def closed_loop(k0, k1, dt, substeps, plant, nominal, ref, blf, nn, rec, counts):
+def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec, counts):
     """Control periods k0 .. k1-1. Returns (rows done, code): code 0 ok, > 0 a barrier code of
     :func:`kernels.blf_errors` (the breach row recorded with NaN torque), -1 non-finite state."""
-    pm, pd, qpos, qvel, ctrl, qfrc_bias, qfrc_passive, lo, hi, rhs, f = plant
+    pm, pd, qpos, qvel, ctrl, qfrc_bias, qfrc_passive, lo, hi, rhs, f, qfrc_applied, dist = plant
+    noise_q, noise_qd, quant_q, quant_qd, qm, qdm, ring, tau_applied = sensor
     nm, nd, nqpos, M = nominal
     amp, omega, phase, offset, yd, yd_dot, yd_ddot = ref
     (lambda1, k1_, k2_, k3_, lambda2, decay, k3dt, e1, alpha1, e2, alpha1_dot, xi, s, X, v, tau_r,
@@ -81,27 +85,30 @@ def closed_loop(k0, k1, dt, substeps, plant, nominal, ref, blf, nn, rec, counts)
     for k in range(k0, k1):
         t = k * dt
         kernels.sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot)
-        code = kernels.blf_errors(qpos, qvel, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, e1, alpha1, e2,
+        kernels.measure(qpos, qvel, noise_q[k], noise_qd[k], quant_q, quant_qd, qm, qdm)
+        code = kernels.blf_errors(qm, qdm, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, e1, alpha1, e2,
                                   alpha1_dot, xi, s, X)
         if code != 0:
             for i in range(n):
                 tau[i] = math.nan
+                tau_applied[i] = math.nan
             kernels.plant_true_f(pm, pd, qfrc_passive, qfrc_bias, rhs, f)
             _row(k, t, rec, qpos, qvel, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, tau_r,
-                 f_hat, minv_e3, n_active, 0, n_fields, nf[0])
+                 f_hat, minv_e3, qm, qdm, tau_applied, n_active, 0, n_fields, nf[0])
             return k + 1, code
         na = 0
         if kind == 1:
             na = kernels.lwnn_evaluate(X, x_off, x_scale, centers, mu2, theta, nf, mu2_new, allocate,
                                        w_gen, xn, active, wbar, phi, f_hat)
-        kernels.blf_torque(nm, nd, nqpos, M, qpos, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
+        kernels.blf_torque(nm, nd, nqpos, M, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
                            xi, minv_e3, u, k3_, decay, k3dt)
         if kind == 1:
             kernels.lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta)
+        kernels.delay(ring, k, tau, tau_applied)
         kernels.plant_true_f(pm, pd, qfrc_passive, qfrc_bias, rhs, f)
         _row(k, t, rec, qpos, qvel, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, tau_r, f_hat,
-             minv_e3, n_active, na, n_fields, nf[0] if kind == 1 else 0)
-        kernels.plant_step(pm, pd, ctrl, tau, lo, hi, substeps)
+             minv_e3, qm, qdm, tau_applied, n_active, na, n_fields, nf[0] if kind == 1 else 0)
+        kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist[k])
         for i in range(n):
             if not (math.isfinite(qpos[i]) and math.isfinite(qvel[i])):
                 return k + 1, -1
@@ -111,14 +118,17 @@ def closed_loop(k0, k1, dt, substeps, plant, nominal, ref, blf, nn, rec, counts)
 class CompiledLoop:
     """Packs a Setup's arrays for :func:`closed_loop` once; :meth:`run` advances it."""
 
-    def __init__(self, setup, recorder, tau: np.ndarray, f: np.ndarray, ref_sample, n_active, n_fields):
+    def __init__(self, setup, recorder, tau, tau_applied, f, ref_sample, qm, qdm, n_active, n_fields):
         c, p, nom = setup.controller, setup.plant, setup.controller.nominal
         res = setup.resolved
         self.dt = res.control_dt
         self.substeps = res.cfg.sim.control_decimation
         self._keep = (p.model, p.data, nom.model, nom.data)  # pointers stay valid while held
         self.plant = (p.model._address, p.data._address, p.q, p.qd, p.ctrl, p.data.qfrc_bias,
-                      p.data.qfrc_passive, p.tau_lo, p.tau_hi, np.zeros(p.n), f)
+                      p.data.qfrc_passive, p.tau_lo, p.tau_hi, np.zeros(p.n), f, p.data.qfrc_applied,
+                      setup.disturbance)
+        self.sensor = (setup.noise_q, setup.noise_qd, setup.quantum_q, setup.quantum_qd, qm, qdm,
+                       setup.delay_ring, tau_applied)
         self.nominal = (nom.model._address, nom.data._address, nom.data.qpos, nom.M)
         amp, omega, phase, offset = setup.reference.sinusoid_params()
         r = ref_sample
@@ -140,5 +150,5 @@ class CompiledLoop:
         self.counts = (n_active, n_fields)
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
-        return closed_loop(k0, k1, self.dt, self.substeps, self.plant, self.nominal, self.ref,
-                           self.blf, self.nn, self.rec, self.counts)
+        return closed_loop(k0, k1, self.dt, self.substeps, self.plant, self.sensor, self.nominal,
+                           self.ref, self.blf, self.nn, self.rec, self.counts)

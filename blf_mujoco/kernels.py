@@ -231,6 +231,32 @@ def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
                 theta[k, r_, c] = th
 
 
+# ------------------------------------------------------------------------------------ injection
+@njit(cache=True)
+def measure(q, qd, nq, nqd, quant_q, quant_qd, qm, qdm):
+    """What the controller measures: q_m = Q(q + n_q), q'_m = Q(q' + n_qd), Q rounding to a quantum."""
+    for i in range(q.shape[0]):
+        x = q[i] + nq[i]
+        if quant_q[i] > 0.0:
+            x = quant_q[i] * np.round(x / quant_q[i])
+        qm[i] = x
+        v = qd[i] + nqd[i]
+        if quant_qd[i] > 0.0:
+            v = quant_qd[i] * np.round(v / quant_qd[i])
+        qdm[i] = v
+
+
+@njit(cache=True)
+def delay(ring, k, tau, out):
+    """Actuation delay of ring.shape[0] - 1 periods: out = tau of period k - d (0 before that)."""
+    slots = ring.shape[0]
+    for i in range(tau.shape[0]):
+        ring[k % slots, i] = tau[i]
+    src = k - (slots - 1)
+    for i in range(tau.shape[0]):
+        out[i] = ring[src % slots, i] if src >= 0 else 0.0
+
+
 # ------------------------------------------------------------------------------------ plant
 @njit
 def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
@@ -241,9 +267,11 @@ def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
 
 
 @njit
-def plant_step(m, d, ctrl, tau, lo, hi, substeps):
-    """ctrl = clip(tau, lo, hi); mj_step2; substeps - 1 plain steps; mj_step1 for the next period."""
+def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance):
+    """ctrl = clip(tau, lo, hi), qfrc_applied = disturbance; mj_step2; substeps - 1 plain steps;
+    mj_step1 for the next period."""
     for i in range(tau.shape[0]):
+        qfrc_applied[i] = disturbance[i]
         x = tau[i]
         if x < lo[i]:
             x = lo[i]

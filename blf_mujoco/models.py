@@ -227,19 +227,25 @@ def compile_plant(
     return model
 
 
+def scale_masses(spec: mujoco.MjSpec, scale: float) -> None:
+    """Every body's mass and inertia times ``scale`` (so M(q) and gravity scale by it)."""
+    for body in spec.bodies:
+        if body.name == "world":
+            continue
+        body.mass = body.mass * scale
+        body.inertia = np.asarray(body.inertia) * scale
+        if not np.isnan(body.fullinertia[0]):
+            body.fullinertia = np.asarray(body.fullinertia) * scale
+
+
 def compile_nominal(spec: mujoco.MjSpec, mass_scale: float = 1.0) -> mujoco.MjModel:
     """Compile the controller's nominal model, with every body's mass and inertia scaled.
 
     Scaling mass and inertia together by ``mass_scale`` scales M(q) by the same factor. The nominal
-    model is used only for M(q) (eq. 12, 19); it is never stepped.
+    model is used only for M(q) (eq. 12, 19) and, by some baselines, gravity; it is never stepped.
     """
-    for body in spec.bodies:
-        if body.name == "world":
-            continue
-        body.mass = body.mass * mass_scale
-        body.inertia = np.asarray(body.inertia) * mass_scale
-        if not np.isnan(body.fullinertia[0]):
-            body.fullinertia = np.asarray(body.fullinertia) * mass_scale
+    if mass_scale != 1.0:
+        scale_masses(spec, mass_scale)
     return spec.compile()
 
 

@@ -59,9 +59,12 @@ class Plant:
         self.data.qvel[:] = qd0
         mujoco.mj_step1(self.model, self.data)
 
-    def step(self, tau_cmd: np.ndarray, substeps: int = 1) -> None:
-        """Apply ``tau_cmd`` (N m; clamped to ctrlrange as MuJoCo does) for ``substeps`` physics steps."""
+    def step(self, tau_cmd: np.ndarray, substeps: int = 1, disturbance: np.ndarray | None = None) -> None:
+        """Apply ``tau_cmd`` (N m; clamped to ctrlrange as MuJoCo does) and a generalised
+        ``disturbance`` force (N m, unclamped; held) for ``substeps`` physics steps."""
         np.clip(tau_cmd, self.tau_lo, self.tau_hi, out=self.ctrl)
+        if disturbance is not None:
+            self.data.qfrc_applied[:] = disturbance
         mujoco.mj_step2(self.model, self.data)
         for _ in range(substeps - 1):
             mujoco.mj_step(self.model, self.data)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blf_mujoco import controllers, metrics, models
+from blf_mujoco import controllers, injection, kernels, metrics, models
 from blf_mujoco.constraints import BoxConstraint
 from blf_mujoco.controllers import Controller, ControllerContext
 from blf_mujoco.controllers.blf import breach_from_code
@@ -55,43 +55,103 @@ class Setup:
     controller: Controller
     rng: np.random.Generator
     constraints: list[BoxConstraint]
+    # What is injected (blf_mujoco/injection.py), drawn before the run:
+    q0: np.ndarray  # rad, the initial state used (drawn when initial.random is set)
+    qd0: np.ndarray  # rad/s
+    disturbance: np.ndarray  # (steps, n) N m, added to the plant as qfrc_applied
+    noise_q: np.ndarray  # (steps, n) rad, measurement noise on q
+    noise_qd: np.ndarray  # (steps, n) rad/s, on q'
+    quantum_q: np.ndarray  # (n,) rad, 0: no quantisation
+    quantum_qd: np.ndarray  # (n,) rad/s
+    delay_ring: np.ndarray  # (actuation_delay + 1, n) N m
+    payload: injection.PayloadEvents
+    plant_params: dict  # the plant parameters of this run (after [plant.random] draws)
+    oracle: NominalModel | None = None
+
+    def apply_events(self, k: int) -> None:
+        """Model changes scheduled at control period k (payload picked up or dropped)."""
+        models_ = [self.plant.model] + ([self.oracle.model] if self.oracle is not None else [])
+        self.payload.apply(k, models_)
+
+
+#: Streams spawned from the run's generator, one per use, so that e.g. adding a disturbance does
+#: not change the initial state drawn for the same seed.
+_STREAMS = ("initial", "plant", "disturbances", "sensor", "controller")
 
 
 def build(res: Resolved) -> Setup:
-    """Compile plant and nominal model, build reference and controller, reset them at t = 0.
+    """Compile plant and nominal model, draw what is random, build reference and controller, reset
+    them at t = 0.
 
     Raises :class:`~blf_mujoco.errors.ScenarioError` for conditions only visible here (a
     controller's parameters against the model, initial errors outside the barriers).
     """
     scn, cfg = res.scenario, res.cfg
-    plant = Plant(models.compile_plant(res.build_spec(), res.tau_d, cfg.sim.timestep, cfg.sim.integrator))
-    nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
-    reference = build_reference(cfg.reference)
+    n, K, dt = res.n, res.steps, res.control_dt
     rng = np.random.default_rng(cfg.scenario.seed)
-    centry = controllers.get_controller(res.controller.kind)
-    # Only an oracle controller gets the plant's exact model, compiled from a fresh copy of its spec.
-    oracle = (NominalModel(models.compile_plant(res.build_spec(), res.tau_d, cfg.sim.timestep,
-                                                cfg.sim.integrator)) if centry.oracle else None)
-    ctx = ControllerContext(n=res.n, dt=res.control_dt, nominal=nominal, reference=reference,
-                            q_center=res.q_center, b1=res.b1, b2=res.b2, tau_d=res.tau_d, rng=rng,
-                            oracle=oracle)
+    streams = dict(zip(_STREAMS, rng.spawn(len(_STREAMS))))
     try:
+        drawn = injection.draw_plant(cfg.plant, n, streams["plant"])
+
+        def plant_model():
+            spec = res.build_spec()
+            injection.apply_plant_error(spec, cfg.plant, drawn)
+            return models.compile_plant(spec, res.tau_d, cfg.sim.timestep, cfg.sim.integrator)
+
+        plant = Plant(plant_model())
+        nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
+        reference = build_reference(cfg.reference)
+        centry = controllers.get_controller(res.controller.kind)
+        # Only an oracle controller gets the plant's exact model, compiled from the same spec.
+        oracle = NominalModel(plant_model()) if centry.oracle else None
+        ctx = ControllerContext(n=n, dt=dt, nominal=nominal, reference=reference,
+                                q_center=res.q_center, b1=res.b1, b2=res.b2, tau_d=res.tau_d,
+                                rng=streams["controller"], oracle=oracle)
+        disturbance = injection.disturbance_series(cfg.disturbances, n, dt, K, streams["disturbances"])
+        noise_q, noise_qd = injection.sensor_noise(cfg.sensor, n, K, streams["sensor"])
         controller = centry.build(res.controller, ctx)
-        plant.reset(res.q0, res.qd0)
-        ref = reference.sample(0.0, RefSample(res.n))
-        controller.reset(plant.q.copy(), plant.qd.copy(), ref)
     except ConfigValueError as exc:
         raise scn.error(exc.key, exc.message) from None
-    except BarrierBreach as b:
-        raise scn.error("initial", f"the initial error {b.signal}(0)[{b.joint}] = {b.value:.4g} is "
-                        f"outside its barrier {b.bound:.4g} (from initial.q/qd, the reference at t=0 "
-                        f"and controller gains)") from None
+    sensor = cfg.sensor
+    quantum_q = np.broadcast_to(np.asarray(sensor.q_quantum, float), (n,)).copy()
+    quantum_qd = np.broadcast_to(np.asarray(sensor.qd_quantum, float), (n,)).copy()
+    ref = reference.sample(0.0, RefSample(n))
+    qm, qdm = np.zeros(n), np.zeros(n)
+    init = cfg.initial
+    tries = 0
+    while True:
+        if init.random == "none":
+            q0, qd0 = res.q0, res.qd0
+        else:
+            u = streams["initial"].uniform(-1.0, 1.0, size=(2, n)) * init.random_fraction
+            q0, qd0 = res.q_center + u[0] * res.b1, u[1] * res.b2
+        plant.reset(q0, qd0)
+        kernels.measure(plant.q, plant.qd, noise_q[0], noise_qd[0], quantum_q, quantum_qd, qm, qdm)
+        try:
+            controller.reset(qm, qdm, ref)
+            break
+        except ConfigValueError as exc:
+            raise scn.error(exc.key, exc.message) from None
+        except BarrierBreach as b:
+            tries += 1
+            if init.random != "feasible":
+                raise scn.error("initial", f"the initial error {b.signal}(0)[{b.joint}] = {b.value:.4g} "
+                                f"is outside its barrier {b.bound:.4g} (from initial.q/qd, the reference "
+                                f"at t=0 and controller gains)") from None
+            if tries >= 10_000:
+                raise scn.error("initial.random", "no initial state inside the barriers in 10000 draws "
+                                "from the box: widen the barriers or lower random_fraction") from None
     constraints = [
         BoxConstraint("q", res.b1, res.q_center),
         BoxConstraint("qd", res.b2),
         BoxConstraint("tau_cmd", res.tau_d),
     ] + [BoxConstraint(name, width, strict=True) for name, width in controller.barriers.items()]
-    return Setup(res, plant, nominal, reference, controller, rng, constraints)
+    payload = injection.PayloadEvents(cfg.plant.payload, drawn["payload_mass"], dt, K)
+    return Setup(res, plant, nominal, reference, controller, rng, constraints,
+                 q0=np.array(q0, float), qd0=np.array(qd0, float), disturbance=disturbance,
+                 noise_q=noise_q, noise_qd=noise_qd, quantum_q=quantum_q, quantum_qd=quantum_qd,
+                 delay_ring=np.zeros((sensor.actuation_delay + 1, n)), payload=payload,
+                 plant_params=drawn, oracle=oracle)
 
 
 class Recorder:
@@ -166,10 +226,15 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
     substeps = res.cfg.sim.control_decimation
     ref = RefSample(n)
     tau = np.zeros(n)  # N m, commanded
+    tau_applied = np.zeros(n)  # N m, after the actuation delay (before ctrlrange clamping)
     f = np.zeros(n)  # rad/s^2, true f (scoring only)
-    q, qd = plant.q, plant.qd
+    q, qd = plant.q, plant.qd  # the true state (scoring)
+    qm, qdm = np.zeros(n), np.zeros(n)  # what the controller measures
+    dist, nq, nqd = setup.disturbance, setup.noise_q, setup.noise_qd
+    quant_q, quant_qd, ring = setup.quantum_q, setup.quantum_qd, setup.delay_ring
+    event_steps = set(setup.payload.steps())
     sources = {"q": q, "qd": qd, "yd": ref.yd, "yd_dot": ref.yd_dot, "yd_ddot": ref.yd_ddot,
-               "tau_cmd": tau, "f": f}
+               "tau_cmd": tau, "f": f, "q_meas": qm, "qd_meas": qdm, "tau_applied": tau_applied}
     sources.update(controller.signals)
     rec = Recorder(K, sources)
     n_active = np.zeros(K, dtype=np.int64)
@@ -180,7 +245,7 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
     if engine == "compiled":
         from blf_mujoco import fast
 
-        loop = fast.CompiledLoop(setup, rec, tau, f, ref, n_active, n_fields)
+        loop = fast.CompiledLoop(setup, rec, tau, tau_applied, f, ref, qm, qdm, n_active, n_fields)
         loop.run(0, 0)  # compile (first use in a process) outside the timed loop
 
     stop_reason = None
@@ -190,7 +255,9 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
         if engine == "compiled":
             k = 0
             while k < K:
-                nxt = min([K, (k // 1000 + 1) * 1000]
+                if k in event_steps:
+                    setup.apply_events(k)
+                nxt = min([K, (k // 1000 + 1) * 1000] + [e for e in event_steps if e > k]
                           + [(k // o.every + (1 if k % o.every else 0)) * o.every + 1 for o in observers])
                 rows, code = loop.run(k, nxt)
                 rec.rows = rows
@@ -214,22 +281,27 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
             for k in range(K):
                 t = k * dt
                 reference.sample(t, ref)
+                kernels.measure(q, qd, nq[k], nqd[k], quant_q, quant_qd, qm, qdm)
                 try:
-                    controller.compute(t, q, qd, ref, tau)
+                    controller.compute(t, qm, qdm, ref, tau)
                 except BarrierBreach as b:
                     tau.fill(np.nan)
+                    tau_applied.fill(np.nan)
                     plant.true_f(f)
                     rec.record(k, t)
                     if approx is not None:
                         n_fields[k] = approx.n_neurons
                     stop_reason = f"t = {t:.4f} s: {b}"
                     break
+                kernels.delay(ring, k, tau, tau_applied)
                 plant.true_f(f)
                 rec.record(k, t)
                 if approx is not None:
                     n_active[k] = approx.n_active
                     n_fields[k] = approx.n_neurons
-                plant.step(tau, substeps)
+                if k in event_steps:
+                    setup.apply_events(k)
+                plant.step(tau_applied, substeps, dist[k])
                 if k % _DIVERGENCE_CHECK_EVERY == 0:
                     diverged = plant.diverged()
                     if diverged:
@@ -270,7 +342,9 @@ def finish(setup: Setup, rec: Recorder, counters: dict[str, np.ndarray], stop_re
         stop_reason = f"t = {rows * dt:.4f} s: simulation diverged ({diverged})"
     for name, column in counters.items():
         series[name] = column[:rows]
-    series["tau"] = np.clip(series["tau_cmd"], plant.tau_lo, plant.tau_hi)
+    series["tau"] = np.clip(series.get("tau_applied", series["tau_cmd"]), plant.tau_lo, plant.tau_hi)
+    if np.any(setup.disturbance):
+        series["disturbance"] = setup.disturbance[:rows]
     m = metrics.compute(
         series, setup.constraints, settle_time=res.cfg.metrics.settle_time, dt=dt, steps_planned=res.steps,
         stop_reason=stop_reason, diverged=bool(diverged), wall_time_s=wall,

@@ -27,6 +27,7 @@ from pydantic import Field
 
 from blf_mujoco import controllers, models
 from blf_mujoco.errors import ConfigValueError, ScenarioError
+from blf_mujoco.injection import Disturbance, PlantCfg, SensorCfg
 from blf_mujoco.schema import (
     NonNegativeFloat,
     PerJoint,
@@ -60,6 +61,11 @@ class SimCfg(StrictModel):
 class InitialCfg(StrictModel):
     q: PerJoint = 0.0  # rad
     qd: PerJoint = 0.0  # rad/s
+    #: "none": q, qd as given; "box": drawn uniformly in the constraint box D (scaled by
+    #: random_fraction) from the run's generator; "feasible": the same, redrawn until the initial
+    #: errors are inside the controller's barriers.
+    random: Literal["none", "box", "feasible"] = "none"
+    random_fraction: float = Field(default=1.0, gt=0, le=1)
 
 
 class ConstraintsCfg(StrictModel):
@@ -119,6 +125,9 @@ class ScenarioCfg(StrictModel):
     constraints: ConstraintsCfg
     reference: ReferenceCfg
     nominal: NominalCfg = NominalCfg()
+    plant: PlantCfg = PlantCfg()  # model error on the plant side (blf_mujoco/injection.py)
+    disturbances: list[Disturbance] = Field(default_factory=list)  # [[disturbances]]: torque disturbances
+    sensor: SensorCfg = SensorCfg()  # measurement noise, quantisation, actuation delay
     controller: dict[str, Any]
     metrics: MetricsCfg = MetricsCfg()
     output: OutputCfg = OutputCfg()
@@ -301,6 +310,8 @@ def _toml_value(v: Any) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 

@@ -49,6 +49,8 @@ def broadcast_per_joint(model: StrictModel, n: int, prefix: str) -> StrictModel:
                 update[name] = [float(value)] * n
         elif isinstance(value, StrictModel):
             update[name] = broadcast_per_joint(value, n, key)
+        elif isinstance(value, list) and value and all(isinstance(v, StrictModel) for v in value):
+            update[name] = [broadcast_per_joint(v, n, f"{key}[{i}]") for i, v in enumerate(value)]
     return model.model_copy(update=update)
 
 

@@ -13,6 +13,15 @@ CASES = [
     ("paper_one_link", ["sim.t_end=3", "controller.e3_init=\"tau_zero\"", "controller.k3=20",
                         'controller.approximator={kind="lwnn", layout="online", mu=0.6, c_theta=10.0}']),
     ("paper_one_link", ["sim.t_end=3", 'reference={kind="setpoint", value=0.4}']),
+    # injection: disturbances, sensor noise, quantisation, delay, plant model error, payload events
+    ("paper_one_link_corrected", ["sim.t_end=3", 'disturbances=[{kind="white", amplitude=0.3}, '
+                                  '{kind="step", amplitude=1.0, t_on=1.0}, {kind="periodic", amplitude=0.5, '
+                                  'frequency=2.0}, {kind="impulse", amplitude=3.0, t_on=2.0, duration=0.02}]',
+                                  "sensor.q_noise=0.001", "sensor.qd_noise=0.005", "sensor.q_quantum=0.0005",
+                                  "sensor.actuation_delay=2"]),
+    ("paper_one_link_corrected", ["sim.t_end=3", "plant.mass_scale=1.1", "plant.damping_add=0.3",
+                                  "plant.frictionloss=0.2", "plant.payload.mass=0.3", "plant.payload.t_on=1.0",
+                                  "plant.payload.t_off=2.0", 'initial.random="feasible"', "scenario.seed=4"]),
 ]
 
 
