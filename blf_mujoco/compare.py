@@ -44,8 +44,10 @@ import mujoco
 import numpy as np
 
 from blf_mujoco import controllers, models, runner, scenario
-from blf_mujoco.errors import ScenarioError
+from blf_mujoco.approximators import get_approximator
+from blf_mujoco.errors import ConfigValueError, ScenarioError
 from blf_mujoco.plant import NominalModel
+from blf_mujoco.schema import validate_table
 
 #: Bandwidth and damping of the PD and computed-torque presets.
 PRESET_OMEGA = 5.0  # rad/s
@@ -119,15 +121,21 @@ def preset_table(name: str, scn: scenario.Scenario, res: scenario.Resolved) -> d
                                            f"controller is {base.get('kind')!r}: give a [compare.{name}] "
                                            f"table with kind = \"blf\" and its gains")
     own = base.get("approximator") or {"kind": "none"}
-    lw = own if own.get("kind") == "lwnn" else None
+    lw = None
+    if own.get("kind") == "lwnn":  # its parameters with the defaults filled in
+        try:
+            lw = validate_table(get_approximator("lwnn").params, own, "controller.approximator")
+        except ConfigValueError as exc:
+            raise scn.error(exc.key, exc.message) from None
+        lw = lw.model_dump(mode="python")
     if name == "blf_none":
         approx = {"kind": "none"}
     elif name == "blf_lwnn":
-        approx = lw if lw is not None else {"kind": "lwnn"}
+        approx = own if lw is not None else {"kind": "lwnn"}
     else:  # blf_rbf: the LWNN's grid size, learning rate and projection bound where there is one
         approx = {"kind": "rbf"}
         if lw is not None:
-            approx["grid_points"] = lw.get("grid_points", 3) if lw.get("layout") == "grid" else 3
+            approx["grid_points"] = lw["grid_points"] if lw["layout"] == "grid" else 3
             approx["gamma"] = lw["eta"]
             approx["c_w"] = lw["c_theta"]
         else:

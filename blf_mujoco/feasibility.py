@@ -35,7 +35,8 @@ are evaluated, per joint and per constraint:
 
 Verdicts: holds, fails, undecided, vacuous (the condition cannot hold for any finite bound).
 The theorem is a continuous-time result: the check also reports omega dt, the discrete e2-e3
-loop's frequency times the control period (NOTES.md observation 1).
+loop's frequency times the control period (NOTES.md observation 1), along the reference and at
+worst over the position box.
 """
 
 from __future__ import annotations
@@ -47,9 +48,12 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from blf_mujoco import runner, scenario
+from blf_mujoco.approximators import get_approximator
+from blf_mujoco.schema import validate_table
 
-#: omega dt above this is flagged (NOTES.md observation 1: the loop went unstable as omega dt -> 1).
-OMEGA_DT_WARN = 0.3
+#: omega dt above this is flagged. NOTES.md observation 1 saw the loop go unstable as omega dt -> 1;
+#: scenarios/two_link_sine.toml went unstable at omega dt = 0.21 (2 kHz) and ran at 0.11 (4 kHz).
+OMEGA_DT_WARN = 0.15
 
 _CONSTRAINTS = ("q", "qd", "tau")
 _LABEL = {"q": "q", "qd": "q'", "tau": "tau"}
@@ -115,8 +119,10 @@ class Report:
     nn_note: str = ""
     literal: Reading | None = None
     sublevel: Reading | None = None
-    omega: float = 0.0  # rad/s, max over the position box
+    omega: float = 0.0  # rad/s, max along the reference q = y_d(t)
     omega_dt: float = 0.0
+    omega_box: float = 0.0  # rad/s, max over the whole position box
+    omega_box_dt: float = 0.0
     samples: int = 0
     suggestions: list[str] = field(default_factory=list)
     assumptions: list[str] = field(default_factory=list)
@@ -135,7 +141,7 @@ class Report:
             tail = "a-priori guarantee holds over V(0)'s sub-level set"
         else:
             tail = "no a-priori guarantee"
-        warn = f"; omega dt = {self.omega_dt:.3g} (> {OMEGA_DT_WARN})" if self.omega_dt > OMEGA_DT_WARN else ""
+        warn = f"; omega dt = {self.omega_dt:.3g} along y_d (> {OMEGA_DT_WARN})" if self.omega_dt > OMEGA_DT_WARN else ""
         return (f"feasibility (35): as written: {fa}; over V(0)'s sub-level set (eps = {self.epsilon:.3g}): "
                 f"{fb} -> {tail}{warn} (details: blf-mujoco check)")
 
@@ -161,9 +167,11 @@ class Report:
               f"    so abs(e1) <= {f(self.sublevel.e_bounds['e1'])}, abs(e2) <= {f(self.sublevel.e_bounds['e2'])}, "
               f"abs(e3) <= {f(self.sublevel.e_bounds['e3'])}"]
         L += _table(self.sublevel)
-        L += ["", f"Discrete time: omega dt = {self.omega_dt:.3g} (omega = {self.omega:.4g} rad/s, the e2-e3 loop's "
-              f"frequency sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)), max over the position box; "
-              + ("ok" if self.omega_dt <= OMEGA_DT_WARN else f"WARNING: above {OMEGA_DT_WARN}, NOTES obs. 1") + ")"]
+        L += ["", f"Discrete time: omega dt = {self.omega_dt:.3g} along y_d(t), {self.omega_box_dt:.3g} at worst in "
+              f"the position box (omega = {self.omega:.4g} / {self.omega_box:.4g} rad/s: the e2-e3 loop's frequency "
+              f"sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)), NOTES obs. 1); "
+              + ("ok" if self.omega_dt <= OMEGA_DT_WARN else "WARNING")
+              + f" (flagged above {OMEGA_DT_WARN}: two_link_sine went unstable at 0.21 and ran at 0.11)"]
         if self.sublevel.holds():
             verdict = ("the a-priori guarantee holds over V(0)'s sub-level set, under the assumptions below"
                        + ("" if self.literal.holds() else "; (35) as written does not hold"))
@@ -295,13 +303,20 @@ def _sup_f_nominal(setup, lo, hi, rng, samples) -> float:
     return best
 
 
-def _omega(setup, g, rng, samples) -> float:
-    """max over q in the position box of sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)) (rad/s)."""
+def _reference_path(setup, points=2000) -> np.ndarray:
+    """y_d(t) at ``points`` instants over the horizon, shape (points, n)."""
+    from blf_mujoco.reference import RefSample
+
     res = setup.resolved
-    lo, hi = res.q_center - res.b1, res.q_center + res.b1
-    Q = rng.uniform(lo, hi, size=(samples, res.n))
-    if res.n <= 10:
-        Q = np.concatenate([Q, np.array(list(itertools.product(*zip(lo, hi)))), [res.q_center]])
+    s = RefSample(res.n)
+    out = np.empty((points, res.n))
+    for r, t in enumerate(np.linspace(0.0, res.cfg.sim.t_end, points)):
+        out[r] = setup.reference.sample(float(t), s).yd
+    return out
+
+
+def _omega(setup, g, Q) -> float:
+    """max over the rows q of Q of sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)) (rad/s)."""
     k2inv, k3 = 1.0 / g["k2"], g["k3"]
     best = 0.0
     for q in Q:
@@ -332,21 +347,23 @@ def _max_tau_r(ev: _Evaluator, ranges, rng, samples: int) -> tuple[np.ndarray, n
     vals = ev_z(Z)
     best = vals.max(axis=0)
     arg = Z[vals.argmax(axis=0)]  # (n, 5, n)
-    grid = np.linspace(0.0, 1.0, 33)
+    steps = np.linspace(-0.5, 0.5, 17)
     for i in range(n):
-        starts = Z[np.argsort(vals[:, i])[-8:]]
-        for z in starts:
+        for z in Z[np.argsort(vals[:, i])[-8:]]:
+            # Coordinate ascent on joint i's own five variables, the window shrinking around the best.
             z = z.copy()
-            for _ in range(3):
+            width = hi[:, i] - lo[:, i]
+            for _ in range(8):
                 for v in range(5):
-                    cand = np.repeat(z[None], len(grid), axis=0)
-                    cand[:, v, i] = lo[v, i] + grid * (hi[v, i] - lo[v, i])
+                    cand = np.repeat(z[None], len(steps) + 1, axis=0)
+                    cand[1:, v, i] = np.clip(z[v, i] + steps * width[v], lo[v, i], hi[v, i])
                     cv = ev_z(cand)[:, i]
                     k = int(np.argmax(cv))
                     z = cand[k]
                     if cv[k] > best[i]:
                         best[i] = cv[k]
                         arg[i] = z
+                width = width * 0.35
     return best, arg
 
 
@@ -391,7 +408,9 @@ def check(scn: scenario.Scenario, epsilon: float | None = None, samples: int = 4
     rng = np.random.default_rng(seed)
     g = {k: np.asarray(getattr(ctrl, k), dtype=float) for k in ("lambda1", "k1", "k2", "k3")}
     g["lambda2"], g["lambda3"] = float(ctrl.lambda2), float(ctrl.lambda3)
-    approx_table = ctrl.model_dump(mode="python")["approximator"]
+    raw = ctrl.model_dump(mode="python")["approximator"]
+    approx_table = validate_table(get_approximator(raw["kind"]).params, raw,  # defaults filled in
+                                  "controller.approximator").model_dump(mode="python")
     A, Y, Y2, ref_how = _reference_bounds(res, setup)
     sig = setup.controller.signals
     e1_0, e2_0 = sig["e1"].copy(), sig["e2"].copy()
@@ -455,13 +474,19 @@ def check(scn: scenario.Scenario, epsilon: float | None = None, samples: int = 4
     sublevel = Reading("over V(0)'s sub-level set", {"e1": list(e1m), "e2": list(e2m), "e3": list(e3m)},
                        list(A1b), list(Ar), list(Ar_up), conds)
 
-    omega = _omega(setup, g, rng, min(samples, 2000))
+    lo, hi = res.q_center - res.b1, res.q_center + res.b1
+    Q = rng.uniform(lo, hi, size=(min(samples, 2000), n))
+    if n <= 10:
+        Q = np.concatenate([Q, np.array(list(itertools.product(*zip(lo, hi)))), [res.q_center]])
+    omega_box = _omega(setup, g, Q)
+    omega = _omega(setup, g, _reference_path(setup))
     report = Report(
         source=scn.source, applicable=True, joint_names=names, approximator=approx_table.get("kind", ""),
         A=list(A), Y=list(Y), Y2=list(Y2), e0={"e1": list(e1_0), "e2": list(e2_0), "e3": list(e3_0)},
         V3_0=V3_0, V3_0_terms=terms, nn_term_0=nn0, c_half=c_half, epsilon=float(epsilon),
         epsilon_note=eps_note, lam=lam, V_bar=V_bar, rho=rho, nn_note=nn_note, literal=literal,
-        sublevel=sublevel, omega=omega, omega_dt=omega * res.control_dt, samples=samples)
+        sublevel=sublevel, omega=omega, omega_dt=omega * res.control_dt, omega_box=omega_box,
+        omega_box_dt=omega_box * res.control_dt, samples=samples)
     report.suggestions = _suggestions(report, res, g, A, Y, e1_0, e2_0, ctrl.e3_init)
     report.assumptions = [
         f"reference bounds A, Y and abs(y_d'') <= Y2: {ref_how}; (34) bounds y_d, y_d' only, tau_r also needs y_d''",
@@ -529,6 +554,6 @@ def _suggestions(r: Report, res, g, A, Y, e1_0, e2_0, e3_init) -> list[str]:
         if c.verdict == "vacuous":
             out.append(f"{j}: (b) is vacuous too: {c.note}")
     if r.omega_dt > OMEGA_DT_WARN:
-        out.append(f"omega dt = {r.omega_dt:.3g}: raise the control rate (smaller sim.timestep) or lower k3/k2 "
+        out.append(f"omega dt = {r.omega_dt:.3g} along y_d: raise the control rate (smaller sim.timestep) or lower k3/k2 "
                    f"(omega scales with k3/k2)")
     return out

@@ -1,0 +1,76 @@
+"""Gaussian RBF network (approximators/rbf.py): values, the update law, projection, its bound, the loop."""
+
+import numpy as np
+import pytest
+
+from blf_mujoco import runner, scenario
+from blf_mujoco.approximators import approximator_kinds
+from blf_mujoco.approximators.rbf import GaussianRBF, rbf_grid
+from blf_mujoco.errors import ScenarioError
+
+
+def test_gaussian_values_with_normalised_input():
+    c = np.array([[0.0, 0.0], [1.0, -1.0]])
+    net = GaussianRBF(c, n_out=1, width=0.8, gamma=1.0, offset=np.array([0.5, 0.0]), scale=np.array([2.0, 4.0]))
+    X = np.array([0.5 + 2 * 0.3, 4 * -0.2])  # normalised x = (0.3, -0.2)
+    S = net.features(X)
+    want = np.exp(-np.array([0.09 + 0.04, 0.49 + 0.64]) / 0.64)
+    np.testing.assert_allclose(S, want, rtol=1e-13)
+    net.W[:] = [[2.0], [-3.0]]
+    out = np.zeros(1)
+    assert net.evaluate(X, out)[0] == pytest.approx(2 * want[0] - 3 * want[1])
+
+
+def test_update_is_the_lyapunov_law_with_sigma_modification():
+    net = GaussianRBF(rbf_grid(2, 3), n_out=2, width=1.0, gamma=7.0, sigma=0.3)
+    rng = np.random.default_rng(0)
+    net.W[:] = rng.normal(size=net.W.shape)
+    W0 = net.W.copy()
+    X = np.array([0.2, -0.7])
+    S = net.features(X)
+    xi, dt = np.array([0.5, -1.5]), 0.01
+    net.update(xi, dt)
+    np.testing.assert_allclose(net.W, W0 + dt * 7.0 * (np.outer(S, xi) - 0.3 * W0), rtol=1e-13, atol=1e-15)
+
+
+def test_projection_bounds_every_weight_and_the_output():
+    net = GaussianRBF(rbf_grid(2, 4), n_out=1, width=0.7, gamma=1e4, c_w=0.5)
+    rng = np.random.default_rng(1)
+    out = np.zeros(1)
+    for _ in range(300):
+        X = rng.uniform(-1, 1, 2)
+        net.evaluate(X, out)
+        assert abs(out[0]) <= net.output_bound(X)[0] + 1e-12
+        net.update(rng.choice([-1.0, 1.0]) * np.array([1e3]), 0.01)
+        assert np.abs(net.W).max() <= 0.5
+    assert np.isclose(np.abs(net.W).max(), 0.5)
+    net.W[:] = 0.5  # the bound is reached with every weight at +c_w
+    X = np.array([0.1, 0.2])
+    assert net.evaluate(X, out)[0] == pytest.approx(net.output_bound(X)[0])
+    assert GaussianRBF(rbf_grid(2, 2), 1, 1.0, 1.0).output_bound(X) is None  # no projection: no bound
+
+
+def test_registered_with_grid_and_explicit_layouts(root):
+    assert "rbf" in approximator_kinds()
+    path = root / "scenarios" / "two_link_sine.toml"
+    setup = runner.build(scenario.resolve(scenario.load(path, ['controller.approximator={kind="rbf",grid_points=3}'])))
+    net = setup.controller.approximator
+    assert net.n_neurons == 81 and net.width == pytest.approx(1.0)  # spacing of a 3-point grid on [-1, 1]
+    np.testing.assert_allclose(net.scale, [1.2, 1.2, 2.0, 2.0])
+    for table, key in (('{kind="rbf",layout="explicit",centers=[[0.0,0.0]]}', "controller.approximator.width"),
+                       ('{kind="rbf",layout="explicit",width=1.0,centers=[[0.0,0.0,0.0]]}',
+                        "controller.approximator.centers")):
+        with pytest.raises(ScenarioError) as exc:
+            runner.build(scenario.resolve(scenario.load(root / "scenarios" / "paper_one_link.toml",
+                                                        [f"controller.approximator={table}"])))
+        assert exc.value.key == key
+
+
+def test_blf_with_rbf_learns_f_in_closed_loop(root):
+    scn = scenario.load(root / "scenarios" / "paper_one_link_corrected.toml",
+                        ["sim.t_end=10", 'controller.approximator={kind="rbf",grid_points=3,gamma=100.0,c_w=10.0}'])
+    _, r = runner.run_scenario(scn, None)
+    s = r.series
+    err = np.abs(s["f"] - s["f_hat"])[:, 0]
+    assert err[s["t"] > 6].mean() < 0.05 * err[s["t"] < 0.5].mean()
+    assert r.metrics["neurons"] == 9 and r.metrics["rms_e1_settled"][0] < 0.005
