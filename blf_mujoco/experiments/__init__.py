@@ -1,0 +1,1 @@
+"""Experiments that regenerate pages of ``docs/`` (each runnable with ``python -m``)."""
