@@ -39,7 +39,7 @@ def eligible(setup) -> str | None:
     return None
 
 
-@njit
+@njit(cache=True)
 def _row(k, t, rec, q, qd, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, tau_r, f_hat, minv_e3,
          qm, qdm, tau_applied, n_active, na, n_fields, nf):
     (r_t, r_q, r_qd, r_yd, r_ydd, r_yddd, r_tau, r_f, r_e1, r_e2, r_e3, r_a1, r_xi, r_taur, r_fh,
@@ -68,7 +68,7 @@ def _row(k, t, rec, q, qd, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, 
     n_fields[k] = nf
 
 
-@njit
+@njit(cache=True)
 def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec, counts):
     """Control periods k0 .. k1-1. Returns (rows done, code): code 0 ok, > 0 a barrier code of
     :func:`kernels.blf_errors` (the breach row recorded with NaN torque), -1 non-finite state."""

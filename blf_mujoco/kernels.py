@@ -7,54 +7,49 @@ call these kernels one by one; the compiled loop of :mod:`blf_mujoco.fast` calls
 kernels inside one compiled function, so both engines compute identical numbers.
 
 MuJoCo is reached from compiled code through its C API: the shared library that the ``mujoco``
-Python package ships is opened with ctypes (the same library the bindings use, so model and data
-pointers from ``MjModel._address`` / ``MjData._address`` are valid), and numba calls the ctypes
-functions directly. Kernels that call MuJoCo cannot be cached on disk (numba treats ctypes
-functions as dynamic globals); the others are cached.
+Python package ships (the same library the bindings use, so model and data pointers from
+``MjModel._address`` / ``MjData._address`` are valid) is loaded into numba's linker and its
+functions are declared by name. Every kernel is cached on disk (``__pycache__``), so only the first
+process ever pays the compilation.
 """
 
 from __future__ import annotations
 
-import ctypes
 import glob
 import math
 import os
 
+import llvmlite.binding as llvm
 import mujoco
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 
-def _load_libmujoco() -> ctypes.CDLL:
+def _libmujoco_path() -> str:
     folder = os.path.dirname(mujoco.__file__)
     candidates = sorted(glob.glob(os.path.join(folder, "libmujoco.so*"))
                         + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
                         + glob.glob(os.path.join(folder, "mujoco*.dll")))
     if not candidates:
         raise ImportError(f"MuJoCo's shared library was not found in {folder}")
-    return ctypes.CDLL(candidates[0])
+    return candidates[0]
 
 
-_lib = _load_libmujoco()
-_vp = ctypes.c_void_p
-
-
-def _fn(name: str, argtypes: list):
-    f = getattr(_lib, name)
-    f.argtypes = argtypes
-    f.restype = None
-    return f
-
-
-mj_step = _fn("mj_step", [_vp, _vp])
-mj_step1 = _fn("mj_step1", [_vp, _vp])
-mj_step2 = _fn("mj_step2", [_vp, _vp])
-mj_kinematics = _fn("mj_kinematics", [_vp, _vp])
-mj_comPos = _fn("mj_comPos", [_vp, _vp])
-mj_crb = _fn("mj_crb", [_vp, _vp])
-mj_factorM = _fn("mj_factorM", [_vp, _vp])
-mj_fullM = _fn("mj_fullM", [_vp, _vp, _vp])
-mj_solveM = _fn("mj_solveM", [_vp, _vp, _vp, _vp, ctypes.c_int])
+# Make MuJoCo's symbols visible to numba's linker, then declare the C functions by name: calls
+# resolve at load time, so the compiled kernels can be cached on disk. Pointers travel as
+# integers (MjModel._address, MjData._address, ndarray.ctypes.data).
+llvm.load_library_permanently(_libmujoco_path())
+_md = types.void(types.intp, types.intp)
+mj_step = types.ExternalFunction("mj_step", _md)
+mj_step1 = types.ExternalFunction("mj_step1", _md)
+mj_step2 = types.ExternalFunction("mj_step2", _md)
+mj_kinematics = types.ExternalFunction("mj_kinematics", _md)
+mj_comPos = types.ExternalFunction("mj_comPos", _md)
+mj_crb = types.ExternalFunction("mj_crb", _md)
+mj_factorM = types.ExternalFunction("mj_factorM", _md)
+mj_fullM = types.ExternalFunction("mj_fullM", types.void(types.intp, types.intp, types.uintp))
+mj_solveM = types.ExternalFunction(
+    "mj_solveM", types.void(types.intp, types.intp, types.uintp, types.uintp, types.intc))
 
 _Z_MAX = 18.0  # tanh(18) = 1 - 4.6e-16 < 1 in double precision
 
@@ -100,7 +95,7 @@ def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, e1, alpha1, e2, alph
     return 0
 
 
-@njit
+@njit(cache=True)
 def nominal_mass_matrix(m, d, qpos, q, M):
     """M(q) of the nominal model (kg m^2) into M, and its factorisation inside d."""
     for i in range(q.shape[0]):
@@ -112,7 +107,7 @@ def nominal_mass_matrix(m, d, qpos, q, M):
     mj_fullM(m, d, M.ctypes.data)
 
 
-@njit
+@njit(cache=True)
 def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
                xi, minv_e3, u, k3, decay, k3dt):
     """tau_r (12), tau = tau_r + e3 (19), then e3 advanced by one period (exact split of (19)).
@@ -258,7 +253,7 @@ def delay(ring, k, tau, out):
 
 
 # ------------------------------------------------------------------------------------ plant
-@njit
+@njit(cache=True)
 def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
     """f = M^-1 (qfrc_passive - qfrc_bias) at the state of the last mj_step1 (ground truth)."""
     for i in range(f.shape[0]):
@@ -266,7 +261,7 @@ def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
     mj_solveM(m, d, f.ctypes.data, rhs.ctypes.data, 1)
 
 
-@njit
+@njit(cache=True)
 def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance):
     """ctrl = clip(tau, lo, hi), qfrc_applied = disturbance; mj_step2; substeps - 1 plain steps;
     mj_step1 for the next period."""
