@@ -180,6 +180,21 @@ def make_renderer(model: mujoco.MjModel, width: int, height: int, log=None) -> m
             glc.GLContext = saved
 
 
+def _gl_renderer_name() -> str:
+    """GL_RENDERER of the current context (e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)'), or ''."""
+    try:
+        from OpenGL import GL
+
+        name = GL.glGetString(GL.GL_RENDERER)
+    except Exception:  # noqa: BLE001 - only informative
+        return ""
+    return name.decode(errors="replace") if isinstance(name, bytes) else str(name or "")
+
+
+def _is_software(gl_renderer: str) -> bool:
+    return any(s in gl_renderer.lower() for s in ("llvmpipe", "softpipe", "swrast", "software"))
+
+
 # ------------------------------------------------------------------------------- scene
 def _forward_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     """Positions of bodies, geoms, sites, cameras and lights for data.qpos (no dynamics)."""
@@ -219,20 +234,19 @@ def free_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:
     if model.nbody < 2:
         return cam
     base = data.xpos[1].copy()
-    points = data.xpos[1:]
+    points = _arm_points(model, data)
     reach = float(np.max(np.linalg.norm(points - base, axis=1)))
     arm_geoms = np.flatnonzero(model.geom_bodyid > 0)
     if len(arm_geoms):
         d = np.linalg.norm(data.geom_xpos[arm_geoms] - base, axis=1) + model.geom_rbound[arm_geoms]
         reach = max(reach, float(np.max(d)))
-        points = np.vstack([points, data.geom_xpos[arm_geoms]])
     reach = reach if reach > 0 else float(model.stat.extent)
     fovy = math.radians(float(model.vis.global_.fovy))
     # Halfway between the base and the middle of the arm at qpos0: an arm that stands up (most
     # industrial arms) stays mostly above its base, one that is stretched out sweeps around it.
     middle = 0.5 * (points.min(axis=0) + points.max(axis=0))
     cam.lookat[:] = 0.5 * (base + middle)
-    cam.distance = 1.05 * reach / math.sin(fovy / 2)
+    cam.distance = 0.9 * reach / math.sin(fovy / 2)
     axes = data.xaxis[: model.njnt]
     planar = len(axes) > 0 and np.all(np.abs(axes @ axes[0]) > 0.999)
     if planar and abs(axes[0][2]) < 0.9:
@@ -248,12 +262,43 @@ def free_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:
     return cam
 
 
-def pick_camera(model: mujoco.MjModel, name: str = "auto") -> int | mujoco.MjvCamera:
-    """``"auto"``: the model's camera ``side`` if present, else :func:`free_camera`; ``"free"``:
-    :func:`free_camera`; any other name: that camera of the model (ConfigValueError if none)."""
+def _arm_points(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """World positions of the arm's bodies and geoms (the world body's own geoms left out)."""
+    geoms = np.flatnonzero(model.geom_bodyid > 0)
+    return np.vstack([data.xpos[1:], data.geom_xpos[geoms]])
+
+
+def camera_sees_arm(model: mujoco.MjModel, cam_id: int, aspect: float = 16 / 9) -> float:
+    """Fraction of the arm's body and geom centres (at qpos0) inside the view of camera ``cam_id``."""
+    data = mujoco.MjData(model)
+    _forward_kinematics(model, data)
+    pts = _arm_points(model, data)
+    if not len(pts):
+        return 0.0
+    R = data.cam_xmat[cam_id].reshape(3, 3)  # columns: right, up, backwards
+    v = (pts - data.cam_xpos[cam_id]) @ R
+    depth = -v[:, 2]
+    ty = math.tan(math.radians(float(model.cam_fovy[cam_id])) / 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (depth > 0) & (np.abs(v[:, 1] / depth) < ty) & (np.abs(v[:, 0] / depth) < ty * aspect)
+    return float(inside.mean())
+
+
+def pick_camera(model: mujoco.MjModel, name: str = "auto", aspect: float = 16 / 9,
+                log=None) -> int | mujoco.MjvCamera:
+    """``"auto"``: the model's camera ``side`` if present and it sees the arm, else
+    :func:`free_camera`; ``"free"``: :func:`free_camera`; any other name: that camera of the model
+    (ConfigValueError if none)."""
     if name == "auto":
         cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "side")
-        return cid if cid >= 0 else free_camera(model)
+        if cid < 0:
+            return free_camera(model)
+        seen = camera_sees_arm(model, cid, aspect)
+        if seen >= 0.5:
+            return cid
+        if log is not None:
+            log(f"video: the model's camera 'side' sees {seen:.0%} of the arm; using a free camera")
+        return free_camera(model)
     if name == "free":
         return free_camera(model)
     cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
@@ -352,6 +397,8 @@ class FrameRenderer:
     Uses its own copy of the model (so the plant's model is never touched) with the offscreen
     buffer enlarged to the frame and a smaller shadow map (at most 1024 px: software GL renders
     MuJoCo's default 4096 px map about 2x slower), and its own MjData for the arm and the ghost.
+    On a software rasteriser (Mesa's llvmpipe) multisampling is turned off, which halves the cost
+    of a frame; on a GPU the model's setting (4x by default) is kept.
     """
 
     def __init__(self, model: mujoco.MjModel, width: int, height: int, camera: str = "auto",
@@ -364,7 +411,7 @@ class FrameRenderer:
         vis.global_.offwidth = max(int(vis.global_.offwidth), self.scene_width)
         vis.global_.offheight = max(int(vis.global_.offheight), height)
         vis.quality.shadowsize = min(int(vis.quality.shadowsize), 1024)
-        self.camera = pick_camera(self.model, camera)
+        self.camera = pick_camera(self.model, camera, self.scene_width / height, log)
         self.data = mujoco.MjData(self.model)
         self.ghost = mujoco.MjData(self.model)  # the arm at q = y_d (drawn if ``show_ghost``)
         self.show_ghost = ghost
@@ -375,10 +422,16 @@ class FrameRenderer:
         self.option = mujoco.MjvOption()
         self.pert = mujoco.MjvPerturb()
         self.renderer = make_renderer(self.model, self.scene_width, height, log)
+        self.gl_renderer = _gl_renderer_name()
+        if _is_software(self.gl_renderer) and vis.quality.offsamples > 0:
+            # Multisampling doubles the cost of a frame on a software rasteriser (resolve and read).
+            self.renderer.close()
+            vis.quality.offsamples = 0
+            self.renderer = make_renderer(self.model, self.scene_width, height, log)
         self.frame = np.zeros((height, width, 3), dtype=np.uint8)
         self._scene_px = np.zeros((height, self.scene_width, 3), dtype=np.uint8)
         extent = float(self.model.stat.extent)
-        self._ball = np.array([0.025 * extent, 0, 0])
+        self._ball = np.array([0.012 * extent, 0, 0])
         self._eye = np.eye(3).ravel()
 
     def _add_ghost(self, scn: mujoco.MjvScene) -> None:
@@ -554,7 +607,9 @@ class VideoRecorder(Observer):
             self.frames.close()
 
     def describe(self) -> str:
-        return f"{self.path} ({self.writer.frames} frames, {float(self.rate):.4g} fps)"
+        backend = _selected[0] if _selected else "?"
+        gl = self.frames.gl_renderer.split(" (")[0] or "unknown renderer"
+        return f"{self.path} ({self.writer.frames} frames, {float(self.rate):.4g} fps; {backend}, {gl})"
 
 
 def recorder_for(setup: Setup, out_dir: Path | None, log=None) -> VideoRecorder | None:

@@ -81,6 +81,17 @@ def test_a_model_without_a_side_camera_gets_a_framed_free_camera(backend):
         fr.close()
 
 
+def test_a_side_camera_that_does_not_see_the_arm_is_replaced(backend):
+    model = _compiled("two_link")
+    assert video.camera_sees_arm(model, 0) == 1.0 and video.pick_camera(model) == 0
+    model.cam_quat[0] = [0.0, 0.0, 0.7071068, 0.7071068]  # the same camera, turned away from the arm
+    notes = []
+    assert video.camera_sees_arm(model, 0) == 0.0
+    assert isinstance(video.pick_camera(model, "auto", log=notes.append), mujoco.MjvCamera)
+    assert "sees 0% of the arm" in notes[0]
+    assert video.pick_camera(model, "side") == 0  # named explicitly: used as it is
+
+
 def test_frame_rate_is_a_whole_number_of_control_periods_and_exact():
     assert video.frame_period(30.0, 0.001) == (33, Fraction(1000, 33))
     assert video.frame_period(25.0, 0.002) == (20, Fraction(25))
