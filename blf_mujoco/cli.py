@@ -2,7 +2,7 @@
 
     blf-mujoco run SCENARIO [--out DIR] [--set dotted.key=value ...] [--quiet]
                    [--video FILE.mp4] [--fps FPS] [--size WxH]
-    blf-mujoco compare SCENARIO [--controllers a,b,...] [--out DIR] [--set ...] [--quiet]
+    blf-mujoco compare SCENARIO [--controllers a,b,...] [--out DIR] [--set ...] [--quiet] [--no-series]
     blf-mujoco check SCENARIO [--set ...] [--epsilon E] [--samples N] [--json FILE]
     blf-mujoco reproduce [--docs DIR]
     blf-mujoco list
@@ -142,7 +142,7 @@ def cmd_compare(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / scn.cfg.scenario.name / "compare"
     command = "blf-mujoco compare " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["compare"] else "blf-mujoco compare"
     log = (lambda name: None) if args.quiet else (lambda name: print(f"running {name}", file=sys.stderr))
-    results, _ = compare.run(scn, names, out, command, progress=log)
+    results, _ = compare.run(scn, names, out, command, progress=log, series=not args.no_series)
     if not args.quiet:
         print((out / "compare.md").read_text().split("## Plots")[0].rstrip())
         print(f"output: {out}")
@@ -205,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key for every entry (as in run), repeatable")
     c.add_argument("--quiet", action="store_true", help="print nothing on success")
+    c.add_argument("--no-series", action="store_true", help="no timeseries.npz per entry (metrics and scenario only)")
     c.set_defaults(func=cmd_compare)
     k = sub.add_parser("check", help="evaluate the theorem's feasibility condition (35) for a scenario")
     k.add_argument("scenario", help="scenario TOML file")

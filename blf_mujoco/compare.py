@@ -27,7 +27,7 @@ naming the file and key (``compare.<name>.<key>`` for keys of a compare table) a
 Outputs, in ``--out`` (default ``runs/<scenario.name>/compare``): ``compare.md``,
 ``compare.csv``, overlay plots (``compare_e1.png``, ``compare_tau.png``, ``compare_states.png``),
 and per entry ``<name>/metrics.json``, ``<name>/scenario.toml`` (rerunnable with ``blf-mujoco
-run``) and ``<name>/timeseries.npz``.
+run``) and ``<name>/timeseries.npz`` (not with ``--no-series``).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from __future__ import annotations
 import copy
 import csv
 import datetime
+import json
 import platform
 import re
 from dataclasses import dataclass
@@ -43,7 +44,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from blf_mujoco import controllers, models, runner, scenario
+from blf_mujoco import controllers, metrics, models, runner, scenario
 from blf_mujoco.approximators import get_approximator
 from blf_mujoco.errors import ConfigValueError, ScenarioError
 from blf_mujoco.plant import NominalModel
@@ -362,8 +363,9 @@ def _short(v) -> str:
 
 
 def run(scn: scenario.Scenario, names: list[str], out_dir: Path, command: str,
-        progress=None) -> tuple[list[tuple[Entry, runner.RunResult]], list[Path]]:
-    """Run every entry on the scenario; write the table, the plots and each entry's outputs."""
+        progress=None, series: bool = True) -> tuple[list[tuple[Entry, runner.RunResult]], list[Path]]:
+    """Run every entry on the scenario; write the table, the plots and each entry's outputs
+    (``series=False``: metrics.json and scenario.toml only, no timeseries.npz)."""
     from blf_mujoco import plots
 
     ents = entries(scn, names)
@@ -377,7 +379,15 @@ def run(scn: scenario.Scenario, names: list[str], out_dir: Path, command: str,
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for e, r in results:
-        written += runner.write_outputs(r, e.res, out_dir / e.name, plots=False)
+        if series:
+            written += runner.write_outputs(r, e.res, out_dir / e.name, plots=False)
+        else:
+            d = out_dir / e.name
+            d.mkdir(parents=True, exist_ok=True)
+            (d / "metrics.json").write_text(json.dumps(metrics.jsonable(r.metrics), indent=2) + "\n")
+            (d / "scenario.toml").write_text(f"# resolved from {e.res.scenario.source}\n"
+                                             + scenario.to_toml(e.res.to_dict()))
+            written += [d / "metrics.json", d / "scenario.toml"]
     table = rows(results)
     written.append(write_csv(table, out_dir / "compare.csv"))
     figs = plots.overlay({e.name: r.series for e, r in results}, ents[0].res, out_dir,

@@ -51,12 +51,12 @@ CAPACITY_GRIDS = {
     "two_link_sine": {"lwnn": [2, 3, 4], "rbf": [2, 3, 4, 5, 6]},
 }
 #: Radius (LWNN) / width (RBF) candidates, as multiples of the grid spacing h = 2 / (p - 1).
-LWNN_RADII = [0.75, 1.0, 1.5, 2.0, 3.0, 4.0]
-RBF_WIDTHS = [0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
+LWNN_RADII = [0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0]
+RBF_WIDTHS = [0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.5]
 #: Relative ridge candidates: lambda = ridge * mean(diag(A^T A)), chosen on the validation set too.
 RIDGES = [1e-12, 1e-9, 1e-6]
 SAMPLES = {"train": 6000, "val": 2000, "test": 4000}
-TARGETS = [0.05, 0.01]  # nrmse levels for "neurons needed"
+TARGETS = [0.05, 0.01, 0.001]  # nrmse levels for "neurons needed"
 
 #: Grids of part 2 (closed loop), per arm.
 LOOP_GRIDS = {
