@@ -8,12 +8,14 @@
   own split step (``mj_step2``, then ``mj_step1`` at the new state), the same as dm_control's
   legacy step; the ground truth f(q, q') for scoring comes from the plant.
 - :class:`ScenarioTask`, a :class:`dm_control.rl.control.Task` for the reference, the
-  constraints and the metrics. Observations: ``q``, ``qd`` (the measurable state), ``yd``,
+  constraints, what the scenario injects and the metrics. Observations: ``q``, ``qd`` (as a
+  controller measures them: with the scenario's sensor noise and quantisation), ``yd``,
   ``yd_dot``, ``yd_ddot`` (the reference at the current time) and ``t``. The action is the
-  commanded torque tau (N m), one per joint; its spec's bounds are tau_d (the motors clamp to
-  them, and the metrics count commands beyond them as violations of the torque constraint).
-  Reward: -||q - y_d||^2 (rad^2). The episode ends after ``sim.t_end`` (discount 1), or with
-  discount 0 when the simulation diverges or the policy returns a non-finite action.
+  commanded torque tau (N m), one per joint, applied after the scenario's actuation delay with its
+  disturbance forces; the spec's bounds are tau_d (the motors clamp to them, and the metrics count
+  commands beyond them as violations of the torque constraint). Reward: -||q - y_d||^2 (rad^2,
+  true q). The episode ends after ``sim.t_end`` (discount 1), or with discount 0 when the
+  simulation diverges or the policy returns a non-finite action.
 
 The task records the same time series as the runner, with the same column names, in the same
 :class:`~blf_mujoco.runner.Recorder`, and its metrics come from :func:`blf_mujoco.runner.finish`,
@@ -48,7 +50,7 @@ with warnings.catch_warnings():
     from dm_control.mujoco import wrapper
     from dm_control.rl import control
 
-from blf_mujoco import runner, scenario
+from blf_mujoco import kernels, runner, scenario
 from blf_mujoco.errors import BarrierBreach
 from blf_mujoco.plant import Plant
 from blf_mujoco.reference import RefSample
@@ -60,23 +62,29 @@ OBSERVATIONS = ("q", "qd", "yd", "yd_dot", "yd_ddot", "t")
 class ArmPhysics(MjPhysics):
     """dm_control's MuJoCo Physics over a :class:`Plant`'s own model and data.
 
-    Use :meth:`from_plant`. ``set_control`` takes the commanded torque; ``step`` applies it
-    through :meth:`Plant.step` (clamped to ctrlrange, the plant's split step), so that the state
-    after each step is that of the runner's loop. Divergence does not raise: the task ends the
-    episode and reports it, as the runner does. The plant-side queries the task needs for
-    scoring (``true_f``, ``diverged``, ``warnings``) are the plant's.
+    Use :meth:`from_plant`. ``set_control`` takes the torque to apply (the task's, after the
+    scenario's actuation delay); ``step`` applies it with the scenario's disturbance through
+    :meth:`Plant.step` (clamped to ctrlrange, the plant's split step), so that the state after
+    each step is that of the runner's loop. Divergence does not raise: the task ends the episode
+    and reports it, as the runner does. The plant-side queries the task needs for scoring
+    (``true_f``, ``diverged``, ``warnings``) are the plant's.
     """
 
     @classmethod
     def from_plant(cls, plant: Plant) -> "ArmPhysics":
         physics = cls(wrapper.MjData(plant.data))
         physics.plant = plant
-        physics._tau_cmd = np.zeros(plant.n)
+        physics._tau = np.zeros(plant.n)
+        physics._disturbance = np.zeros(plant.n)
         physics._hold = False
         return physics
 
     def set_control(self, control) -> None:
-        np.copyto(self._tau_cmd, control)
+        np.copyto(self._tau, control)
+
+    def set_disturbance(self, force: np.ndarray) -> None:
+        """Generalised force (N m) added to the plant over the next step (``[disturbances]``)."""
+        np.copyto(self._disturbance, force)
 
     def hold(self) -> None:
         """Make the next :meth:`step` a no-op (the episode is over: the state stays as recorded)."""
@@ -86,7 +94,7 @@ class ArmPhysics(MjPhysics):
         if self._hold:
             self._hold = False
             return
-        self.plant.step(self._tau_cmd, nstep)
+        self.plant.step(self._tau, nstep, self._disturbance)
 
     # Scoring only (the ground truth of the plant): never part of an observation.
     def true_f(self, out: np.ndarray) -> np.ndarray:
@@ -100,18 +108,31 @@ class ArmPhysics(MjPhysics):
 
 
 class ScenarioTask(control.Task):
-    """The reference, constraints and metrics of one scenario (see the module docstring)."""
+    """The reference, constraints, injections and metrics of one scenario (module docstring).
+
+    What the scenario injects is drawn once, when the environment is built (same seed, same
+    draws as ``blf-mujoco run``), and replayed in every episode: initial state, sensor noise and
+    quantisation (the observation is what a controller measures), actuation delay, disturbance
+    forces and payload events.
+    """
 
     def __init__(self, setup: runner.Setup):
         self.setup = setup
         self.resolved = res = setup.resolved
-        self.n = res.n
+        self.n = n = res.n
         self.dt = res.control_dt
         self.steps = res.steps
         self.reference = setup.reference
-        self._ref = RefSample(res.n)
-        self._tau = np.zeros(res.n)  # N m, commanded (the action)
-        self._f = np.zeros(res.n)  # rad/s^2, true f (scoring only)
+        self._ref = RefSample(n)
+        self._tau = np.zeros(n)  # N m, commanded (the action)
+        self._tau_applied = np.zeros(n)  # N m, after the actuation delay
+        self._qm, self._qdm = np.zeros(n), np.zeros(n)  # the measured state (the observation)
+        self._f = np.zeros(n)  # rad/s^2, true f (scoring only)
+        self._no_noise = np.zeros(n)
+        self._event_steps = set(setup.payload.steps())
+        model = setup.plant.model  # payload events change it during an episode: restored at reset
+        self._body_mass = model.body_mass.copy()
+        self._body_inertia = model.body_inertia.copy()
         self._controller = None
         self._rec: runner.Recorder | None = None
         self._k = 0
@@ -129,10 +150,21 @@ class ScenarioTask(control.Task):
         self._pending_stop = message
 
     # ------------------------------------------------------------------ dm_control.Task
+    def _measure(self, physics: ArmPhysics) -> None:
+        """q_m, q'_m at the current step, with the scenario's sensor noise and quantisation."""
+        su, k = self.setup, self._k
+        nq, nqd = (su.noise_q[k], su.noise_qd[k]) if k < self.steps else (self._no_noise, self._no_noise)
+        kernels.measure(physics.plant.q, physics.plant.qd, nq, nqd, su.quantum_q, su.quantum_qd,
+                        self._qm, self._qdm)
+
     def initialize_episode(self, physics: ArmPhysics) -> None:
-        res = self.resolved
+        su = self.setup
         self._physics = physics
-        physics.plant.reset(res.q0, res.qd0)
+        model = physics.plant.model
+        model.body_mass[:] = self._body_mass
+        model.body_inertia[:] = self._body_inertia
+        physics.plant.reset(su.q0, su.qd0)
+        su.delay_ring.fill(0.0)
         self._k = 0
         self._rec = None
         self._controller = None  # a controller policy attaches itself anew in each episode
@@ -142,12 +174,14 @@ class ScenarioTask(control.Task):
         self._diverged = None
         self._result = None
         self.reference.sample(0.0, self._ref)
+        self._measure(physics)
         self._wall0 = time.perf_counter()
 
     def _start_recording(self, physics: ArmPhysics) -> None:
         plant = physics.plant
         sources = {"q": plant.q, "qd": plant.qd, "yd": self._ref.yd, "yd_dot": self._ref.yd_dot,
-                   "yd_ddot": self._ref.yd_ddot, "tau_cmd": self._tau, "f": self._f}
+                   "yd_ddot": self._ref.yd_ddot, "tau_cmd": self._tau, "f": self._f,
+                   "q_meas": self._qm, "qd_meas": self._qdm, "tau_applied": self._tau_applied}
         ctrl = self._controller
         if ctrl is not None:
             sources.update(ctrl.signals)
@@ -160,35 +194,43 @@ class ScenarioTask(control.Task):
     def before_step(self, action, physics: ArmPhysics) -> None:
         if self._rec is None:
             self._start_recording(physics)
-        k, t = self._k, self._k * self.dt
+        su, k, t = self.setup, self._k, self._k * self.dt
         action = np.asarray(action, dtype=float)
         if action.shape != (self.n,):
             raise ValueError(f"expected an action of shape ({self.n},), got {action.shape}")
         np.copyto(self._tau, action)
-        physics.true_f(self._f)
-        self._rec.record(k, t)
         approx = self._approx
         if not np.isfinite(self._tau).all():
+            self._tau_applied.fill(np.nan)
+            physics.true_f(self._f)
+            self._rec.record(k, t)
             if approx is not None:
                 self._counters["n_fields"][k] = approx.n_neurons
             self._stop_reason = f"t = {t:.4f} s: {self._pending_stop or 'the action is not finite'}"
             physics.hold()
             return
+        kernels.delay(su.delay_ring, k, self._tau, self._tau_applied)
+        physics.true_f(self._f)
+        self._rec.record(k, t)
         if approx is not None:
             self._counters["n_active"][k] = approx.n_active
             self._counters["n_fields"][k] = approx.n_neurons
-        physics.set_control(self._tau)
+        if k in self._event_steps:
+            su.apply_events(k)
+        physics.set_control(self._tau_applied)
+        physics.set_disturbance(su.disturbance[k])
 
     def after_step(self, physics: ArmPhysics) -> None:
         if self._stop_reason is None:
             self._k += 1
             self._diverged = physics.diverged()
+            self._measure(physics)
         self.reference.sample(self._k * self.dt, self._ref)
 
     def get_observation(self, physics: ArmPhysics) -> collections.OrderedDict:
-        plant, ref = physics.plant, self._ref
+        ref = self._ref
         return collections.OrderedDict(
-            q=plant.q.copy(), qd=plant.qd.copy(), yd=ref.yd.copy(), yd_dot=ref.yd_dot.copy(),
+            q=self._qm.copy(), qd=self._qdm.copy(), yd=ref.yd.copy(), yd_dot=ref.yd_dot.copy(),
             yd_ddot=ref.yd_ddot.copy(), t=np.array(self._k * self.dt))
 
     def observation_spec(self, physics: ArmPhysics) -> collections.OrderedDict:
@@ -278,10 +320,14 @@ class ControllerPolicy:
         obs = time_step.observation
         q, qd = self._read(obs)
         if time_step.first() or self.controller is None:
-            res = self.task.resolved
-            # A fresh controller, reset (by runner.build) at the scenario's initial state and y_d(0).
-            self.controller = runner.build(res).controller
-            if not (np.array_equal(q, res.q0) and np.array_equal(qd, res.qd0) and float(obs["t"]) == 0.0):
+            # A fresh controller, reset by runner.build with what it measures at t = 0; reset
+            # again only if this episode does not start there.
+            fresh = runner.build(self.task.resolved)
+            self.controller = fresh.controller
+            qm0, qdm0 = np.zeros_like(q), np.zeros_like(qd)
+            kernels.measure(fresh.q0, fresh.qd0, fresh.noise_q[0], fresh.noise_qd[0], fresh.quantum_q,
+                            fresh.quantum_qd, qm0, qdm0)
+            if not (np.array_equal(q, qm0) and np.array_equal(qd, qdm0) and float(obs["t"]) == 0.0):
                 self.controller.reset(q.copy(), qd.copy(), self._ref)
             self.task.attach(self.controller)
         try:

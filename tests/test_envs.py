@@ -20,8 +20,8 @@ def _episode(env, policy):
     return ts, steps
 
 
-def _runner(root, overrides):
-    _, result = runner.run_scenario(scenario.load(root / "scenarios" / "paper_one_link.toml", overrides), None)
+def _runner(root, overrides, name="paper_one_link"):
+    _, result = runner.run_scenario(scenario.load(root / "scenarios" / f"{name}.toml", overrides), None)
     return result
 
 
@@ -47,6 +47,24 @@ def test_paper_controller_as_policy_gives_the_runners_series_and_metrics(root, o
     assert r_env.metrics["engine"] == "dm_control"
     _assert_same_run(r_env, r_run)
     assert r_env.metrics["violations"].keys() == {"q", "qd", "tau", "e1", "e2", "e3"}
+
+
+def test_injections_are_replayed_in_every_episode_as_in_the_runner(root):
+    # Model error, a payload picked up on the way, white/step/impulse disturbances, sensor noise,
+    # quantisation and a one-period actuation delay, all within 2.5 s.
+    overrides = ["sim.t_end=2.5", "plant.payload.t_on=0.5",  # picked up; dropped (t = 20 s) after the end
+                 'disturbances=[{kind="white", amplitude=0.2, bandwidth=20.0}, {kind="step", '
+                 'amplitude=0.5, t_on=0.2}, {kind="impulse", amplitude=3.0, t_on=1.0, duration=0.05}]']
+    env = envs.build_environment(root / "scenarios" / "paper_one_link_stress.toml", overrides)
+    policy = envs.ControllerPolicy(env)
+    ts = env.reset()
+    assert not np.array_equal(ts.observation["q"], env.task.setup.q0)  # measured: noisy, quantised
+    _episode(env, policy)
+    r_run = _runner(root, overrides, "paper_one_link_stress")
+    assert np.any(r_run.series["disturbance"]) and len(env.task.setup.payload.steps()) == 1
+    _assert_same_run(env.task.result(), r_run)
+    _episode(env, policy)  # the payload's mass and the delay line start again as they were
+    _assert_same_run(env.task.result(), r_run)
 
 
 def test_observations_actions_and_a_plain_agent(root):
