@@ -335,6 +335,8 @@ class Panel:
         text_w = int(self.font.getlength("0.000 / 0.00"))
         self.bar_x1 = max(self.width - 2 * self.pad - text_w, self.bar_x0 + self.width // 5)
         self.bar_h = max(3, int(self.size * 0.7))
+        while len(self.title) > 4 and self.font.getlength(self.title) > self.width - 2 * self.pad:
+            self.title = self.title[:-4] + "..."
         self.peak_e1 = np.zeros(n)
         self.peak_tau = np.zeros(n)
 
@@ -607,6 +609,8 @@ class VideoRecorder(Observer):
             self.frames.close()
 
     def describe(self) -> str:
+        if self.writer.frames == 0:
+            return f"none written to {self.path}: the run stopped before its first frame"
         backend = _selected[0] if _selected else "?"
         gl = self.frames.gl_renderer.split(" (")[0] or "unknown renderer"
         return f"{self.path} ({self.writer.frames} frames, {float(self.rate):.4g} fps; {backend}, {gl})"
