@@ -214,6 +214,7 @@ def row(point: dict, run: str, m: dict | None, error: str | None) -> dict:
 # ---------------------------------------------------------------------------------- the sweep
 def summarise(rows: list[dict]) -> dict:
     """Failure rate, mean and worst-case tracking (CVaR at 0.5, as safe-control-gym reports), margins."""
+    rows = sorted(rows, key=lambda r: r["run"])  # order-independent sums (runs finish in any order)
     valid = [r for r in rows if r["status"] != "invalid"]
     failed = [r for r in valid if r["status"] != "ok"]
     rms = np.array([r["rms_e1"] for r in valid if r.get("rms_e1") is not None])
