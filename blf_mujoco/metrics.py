@@ -113,9 +113,10 @@ def compute(
         if "f_hat" in series:
             ft = series["f"] - series["f_hat"]
             m["rms_f_tilde_by_period"] = [_lst(_rms(ft[w])) for w in windows]
-    if "n_active" in series and len(series["n_active"]):
+    has_nn = controller_summary.get("neurons", 0) > 0  # fields exist only for an approximator with neurons
+    if has_nn and "n_active" in series and len(series["n_active"]):
         m["active_fields_mean"] = float(np.mean(series["n_active"]))
-    if "n_fields" in series and len(series["n_fields"]):
+    if has_nn and "n_fields" in series and len(series["n_fields"]):
         m["fields_final"] = int(series["n_fields"][-1])
     m.update({k: v for k, v in controller_summary.items()})
     m["mujoco_warnings"] = dict(warnings)
