@@ -165,8 +165,22 @@ def cmd_check(args) -> int:
 def cmd_reproduce(args) -> int:
     from blf_mujoco import reproduce
 
-    path = reproduce.main(Path(args.docs))
-    print(f"wrote {path}")
+    for name in args.pages.split(","):
+        if name not in reproduce.PAGES:
+            raise ScenarioError("--pages", name, f"unknown page; known: {', '.join(reproduce.PAGES)}")
+        print(f"wrote {reproduce.PAGES[name](Path(args.docs))}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from blf_mujoco import sweep
+
+    out = Path(args.out) if args.out else None
+    summary = sweep.run_sweep(args.sweep, out, executor=args.executor, workers=args.workers,
+                              address=args.address, progress=not args.quiet)
+    if not args.quiet:
+        print(sweep.summary_markdown(summary))
+        print(f"output: {out or Path('runs') / 'sweeps' / summary['name']}")
     return 0
 
 
@@ -217,9 +231,20 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--samples", type=int, default=4000, help="random samples for the maxima (default 4000)")
     k.add_argument("--json", metavar="FILE", help="also write the report as JSON")
     k.set_defaults(func=cmd_check)
-    g = sub.add_parser("reproduce", help="rerun the paper's scenarios and rewrite docs/reproduction.md")
+    g = sub.add_parser("reproduce", help="rerun the scenarios behind the generated docs pages and rewrite them")
     g.add_argument("--docs", default="docs", help="docs folder (default docs)")
+    g.add_argument("--pages", default="reproduction,arms,models,robustness",
+                   help="comma-separated: reproduction (one-link, sect. 4), arms (2-7 DOF), models, robustness")
     g.set_defaults(func=cmd_reproduce)
+    w = sub.add_parser("sweep", help="run a sweep (grid or random sampling over scenario keys)")
+    w.add_argument("sweep", help="sweep TOML file (docs/sweeps.md)")
+    w.add_argument("--out", help="output folder (default runs/sweeps/<sweep.name>)")
+    w.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local process pool (default) or a Dask cluster")
+    w.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    w.add_argument("--address", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786")
+    w.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    w.set_defaults(func=cmd_sweep)
     ls = sub.add_parser("list", help="list registered models, controllers, approximators, scenarios")
     ls.set_defaults(func=cmd_list)
     return p

@@ -149,8 +149,18 @@ def build_serial_arm(p: SerialArmParams) -> mujoco.MjSpec:
     reach = sum(p.link_length * p.length_ratio**i for i in range(p.n))
     cam = world.add_camera()
     cam.name = "side"
-    cam.pos = [0.0, -2.2 * reach - 0.5, 0.6 * reach]
-    cam.alt.xyaxes = [1, 0, 0, 0, 0, 1]
+    from blf_mujoco.robots import look_at
+
+    cam.pos = [0.6 * reach, -2.0 * reach - 0.4, 0.9 * reach]
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = look_at(cam.pos, [0.0, 0.0, 0.5 * reach])
+    floor = world.add_geom()
+    floor.name = "floor"
+    floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+    floor.size = [2.0 * reach, 2.0 * reach, 0.05]
+    floor.rgba = [0.85, 0.85, 0.85, 1.0]
+    floor.contype = 0
+    floor.conaffinity = 0
     parent = world
     axis_vec = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}
     z = 0.0

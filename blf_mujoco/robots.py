@@ -49,8 +49,8 @@ class RobotDef:
     urdf: str  # relative to package_root()
     arm_joints: tuple[str, ...]  # the n actuated joints, base to tip
     drop_links: tuple[str, ...]  # gripper links removed with their joints
-    camera_pos: tuple[float, float, float]
-    camera_xyaxes: tuple[float, ...]
+    camera_pos: tuple[float, float, float]  # m, the "side" camera ...
+    camera_target: tuple[float, float, float]  # m, ... looking at this point
     description: str
     #: Documented real limits used by the shipped scenarios: (q_lo, q_hi) rad, q'_max rad/s,
     #: tau_max N m per joint, from the URDF <limit> of each joint.
@@ -61,20 +61,30 @@ ROBOTS = {
         "panda", "robots/panda_description/urdf/panda.urdf",
         tuple(f"panda_joint{i}" for i in range(1, 8)),
         ("panda_leftfinger", "panda_rightfinger"),
-        (1.6, -1.6, 0.9), (0.707, 0.707, 0, -0.25, 0.25, 0.93),
+        (1.3, -1.3, 0.9), (0.0, 0.0, 0.45),
         "Franka Emika Panda, 7 DOF, fingers removed"),
     "xarm7": RobotDef(
         "xarm7", "robots/xarm_description/urdf/xarm7.urdf",
         tuple(f"joint{i}" for i in range(1, 8)), (),
-        (1.4, -1.4, 0.8), (0.707, 0.707, 0, -0.25, 0.25, 0.93),
+        (1.2, -1.2, 0.8), (0.0, 0.0, 0.4),
         "UFactory xArm7, 7 DOF"),
     "ur5": RobotDef(
         "ur5", "robots/ur_description/urdf/ur5_robot.urdf",
         ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
          "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"), (),
-        (1.6, -1.6, 0.8), (0.707, 0.707, 0, -0.25, 0.25, 0.93),
+        (1.3, -1.3, 0.8), (0.0, 0.0, 0.35),
         "Universal Robots UR5, 6 DOF"),
 }
+
+
+def look_at(pos, target) -> list[float]:
+    """MuJoCo camera ``xyaxes`` for a camera at ``pos`` looking at ``target`` with z up."""
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(x, f)
+    return [float(v) for v in np.concatenate([x, y])]
 
 
 def urdf_limits(name: str) -> dict[str, np.ndarray]:
@@ -166,7 +176,15 @@ def build_spec(name: str, armature: float = 0.0) -> mujoco.MjSpec:
     cam = world.add_camera()
     cam.name = "side"
     cam.pos = list(robot.camera_pos)
-    cam.alt.xyaxes = list(robot.camera_xyaxes)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = look_at(robot.camera_pos, robot.camera_target)
+    floor = world.add_geom()
+    floor.name = "floor"
+    floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+    floor.size = [2.0, 2.0, 0.05]
+    floor.rgba = [0.85, 0.85, 0.85, 1.0]
+    floor.contype = 0
+    floor.conaffinity = 0
     key = spec.add_key()
     key.name = "home"
     key.qpos = [0.0] * len(robot.arm_joints)
