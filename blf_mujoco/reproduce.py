@@ -193,7 +193,7 @@ def arms_page(docs: Path) -> Path:
         e_per = " → ".join(f"{_agg(v):.4f}" for v in m["rms_e1_by_period"])
         f_per = " → ".join(f"{_agg(v):.2f}" for v in m["rms_f_tilde_by_period"])
         ablation = (f"{_agg(m0['rms_e1']):.4f}" if m0["status"] == "ok"
-                    else f"{m0['status']}: {m0['stop_reason']}")
+                    else f"{m0['status']}: {m0['stop_reason']}".replace("|", "\\|"))
         lines.append(f"| `{name}` | {res.n} | {m['status']} | {viol} | {margins} | {e_per} | {f_per} | "
                      f"{m['neurons']} | {ablation} |")
     def count(pred) -> str:
@@ -210,7 +210,8 @@ def arms_page(docs: Path) -> Path:
         f"- f - f_hat in the third period was at most 70 % of the first in "
         f"{count(lambda m, m0: _agg(m['rms_f_tilde_by_period'][-1]) < 0.7 * _agg(m['rms_f_tilde_by_period'][0]))};",
         f"- with f_hat = 0 the same gains breached a barrier in "
-        f"{count(lambda m, m0: m0['status'] != 'ok')}, and tracked worse in the others "
+        f"{count(lambda m, m0: m0['status'] != 'ok')}, and tracked worse over the run (rms e1) in "
+        f"{count(lambda m, m0: m0['status'] == 'ok' and _agg(m0['rms_e1']) > _agg(m['rms_e1']))} "
         f"(f at rest is tens of rad/s^2 on these arms: gravity through M^-1).",
         "",
         "NOTES observation 2 applies: e3 carries part of f as well, so f - f_hat need not reach 0 for",
