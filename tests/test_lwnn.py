@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from blf_mujoco.approximators.lwnn import LocallyWeightedNN, grid_centers, paper13_centers
+from blf_mujoco.approximators.layouts import grid_centers
+from blf_mujoco.approximators.lwnn import LocallyWeightedNN, paper13_centers
 
 
 def _paper_nn(c_theta=0.5, eta=100.0):

@@ -5,13 +5,14 @@ import numpy as np
 import pytest
 
 from blf_mujoco.approximators.lwnn import LocallyWeightedNN
-from blf_mujoco.approximators.rbf import GaussianRBF, rbf_grid
+from blf_mujoco.approximators.layouts import grid_centers
+from blf_mujoco.approximators.rbf import GaussianRBF
 from blf_mujoco.experiments import neurons
 
 
 def test_lwnn_regressors_reproduce_the_networks_output():
     rng = np.random.default_rng(0)
-    c = rbf_grid(2, 3)
+    c = grid_centers(2, 3)
     d, n_out, mu = 2, 2, 1.1
     nn = LocallyWeightedNN(c, n_out=n_out, mu=mu, eta=1.0, c_theta=100.0)
     theta = rng.normal(size=(len(c), d + 1, n_out))
@@ -26,7 +27,7 @@ def test_lwnn_regressors_reproduce_the_networks_output():
 
 
 def test_rbf_regressors_are_the_networks_features():
-    c = rbf_grid(4, 2)
+    c = grid_centers(4, 2)
     net = GaussianRBF(c, n_out=1, width=0.9, gamma=1.0)
     x = np.random.default_rng(1).uniform(-1, 1, size=(20, 4))
     F = neurons.rbf_features(x, c, 0.9)
@@ -38,7 +39,7 @@ def test_a_linear_f_is_fitted_exactly_by_local_linear_models_but_not_by_gaussian
     rng = np.random.default_rng(2)
     x = rng.uniform(-1, 1, size=(500, 2))
     f = (x @ np.array([[1.5, -0.5], [2.0, 0.3]])) + np.array([0.7, -1.0])
-    c = rbf_grid(2, 2)
+    c = grid_centers(2, 2)
     th = neurons.fit(neurons.lwnn_features(x, c, 4.0), f, [1e-12])[0]
     assert neurons.nrmse(f, neurons.lwnn_features(x, c, 4.0) @ th).max() < 1e-6
     w = neurons.fit(neurons.rbf_features(x, c, 1.0), f, [1e-12])[0]

@@ -5,7 +5,8 @@ import pytest
 
 from blf_mujoco import runner, scenario
 from blf_mujoco.approximators import approximator_kinds
-from blf_mujoco.approximators.rbf import GaussianRBF, rbf_grid
+from blf_mujoco.approximators.layouts import grid_centers
+from blf_mujoco.approximators.rbf import GaussianRBF
 from blf_mujoco.errors import ScenarioError
 
 
@@ -22,7 +23,7 @@ def test_gaussian_values_with_normalised_input():
 
 
 def test_update_is_the_lyapunov_law_with_sigma_modification():
-    net = GaussianRBF(rbf_grid(2, 3), n_out=2, width=1.0, gamma=7.0, sigma=0.3)
+    net = GaussianRBF(grid_centers(2, 3), n_out=2, width=1.0, gamma=7.0, sigma=0.3)
     rng = np.random.default_rng(0)
     net.W[:] = rng.normal(size=net.W.shape)
     W0 = net.W.copy()
@@ -34,7 +35,7 @@ def test_update_is_the_lyapunov_law_with_sigma_modification():
 
 
 def test_projection_bounds_every_weight_and_the_output():
-    net = GaussianRBF(rbf_grid(2, 4), n_out=1, width=0.7, gamma=1e4, c_w=0.5)
+    net = GaussianRBF(grid_centers(2, 4), n_out=1, width=0.7, gamma=1e4, c_w=0.5)
     rng = np.random.default_rng(1)
     out = np.zeros(1)
     for _ in range(300):
@@ -47,7 +48,7 @@ def test_projection_bounds_every_weight_and_the_output():
     net.W[:] = 0.5  # the bound is reached with every weight at +c_w
     X = np.array([0.1, 0.2])
     assert net.evaluate(X, out)[0] == pytest.approx(net.output_bound(X)[0])
-    assert GaussianRBF(rbf_grid(2, 2), 1, 1.0, 1.0).output_bound(X) is None  # no projection: no bound
+    assert GaussianRBF(grid_centers(2, 2), 1, 1.0, 1.0).output_bound(X) is None  # no projection: no bound
 
 
 def test_registered_with_grid_and_explicit_layouts(root):

@@ -31,6 +31,7 @@ from pydantic import Field
 
 from blf_mujoco import kernels
 from blf_mujoco.approximators.base import Approximator
+from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import PositiveFloat, StrictModel
@@ -41,13 +42,6 @@ def paper13_centers() -> np.ndarray:
     grid = [[a, b] for b in (1.0, 0.0, -1.0) for a in (-1.0, 0.0, 1.0)]
     extra = [[-0.5, 0.5], [0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]]
     return np.array(grid + extra)
-
-
-def grid_centers(dim: int, points: int, half_width: float = 1.0) -> np.ndarray:
-    """A full grid of ``points`` per dimension over [-half_width, half_width]^dim."""
-    axis = np.linspace(-half_width, half_width, points)
-    mesh = np.meshgrid(*([axis] * dim), indexing="ij")
-    return np.stack([m.ravel() for m in mesh], axis=1)
 
 
 class LocallyWeightedNN(Approximator):
@@ -179,18 +173,8 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
         centers = paper13_centers()
     elif p.layout == "online":
         centers = np.zeros((0, d))
-    elif p.layout == "grid":
-        if p.grid_points**d > 100_000:
-            raise ConfigValueError(f"{_KEY}.grid_points", f"a grid of {p.grid_points}^{d} = "
-                                   f"{p.grid_points**d} centres is too large")
-        centers = grid_centers(d, p.grid_points)
     else:
-        if p.centers is None:
-            raise ConfigValueError(f"{_KEY}.centers", "layout 'explicit' needs centers")
-        centers = np.asarray(p.centers, dtype=float)
-        if centers.ndim != 2 or centers.shape[1] != d or len(centers) == 0:
-            raise ConfigValueError(f"{_KEY}.centers", f"expected a non-empty list of rows of {d} "
-                                   f"numbers ([q, q'] of this arm)")
+        centers = fixed_centers(p.layout, p.grid_points, p.centers, d)
     if p.layout != "explicit" and p.centers is not None:
         raise ConfigValueError(f"{_KEY}.centers", f"centers are only used with layout 'explicit', "
                                f"not {p.layout!r}")

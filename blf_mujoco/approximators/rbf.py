@@ -27,16 +27,10 @@ import numpy as np
 from pydantic import Field
 
 from blf_mujoco.approximators.base import Approximator
+from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, StrictModel
-
-
-def rbf_grid(dim: int, points: int) -> np.ndarray:
-    """A full grid of ``points`` per dimension over [-1, 1]^dim, shape (points**dim, dim)."""
-    axis = np.linspace(-1.0, 1.0, points)
-    mesh = np.meshgrid(*([axis] * dim), indexing="ij")
-    return np.stack([m.ravel() for m in mesh], axis=1)
 
 
 class GaussianRBF(Approximator):
@@ -129,21 +123,10 @@ _KEY = "controller.approximator"
 @register_approximator("rbf", RBFParams, "Gaussian RBF network (He, Chen & Yin 2016), fixed centres")
 def build_rbf(p: RBFParams, ctx: ApproximatorContext) -> GaussianRBF:
     d = 2 * ctx.n
+    centers = fixed_centers(p.layout, p.grid_points, p.centers, d)
     if p.layout == "grid":
-        if p.centers is not None:
-            raise ConfigValueError(f"{_KEY}.centers", "centers are only used with layout 'explicit'")
-        if p.grid_points**d > 100_000:
-            raise ConfigValueError(f"{_KEY}.grid_points", f"a grid of {p.grid_points}^{d} = "
-                                   f"{p.grid_points**d} centres is too large")
-        centers = rbf_grid(d, p.grid_points)
         width = p.width if p.width is not None else 2.0 / (p.grid_points - 1)
     else:
-        if p.centers is None:
-            raise ConfigValueError(f"{_KEY}.centers", "layout 'explicit' needs centers")
-        centers = np.asarray(p.centers, dtype=float)
-        if centers.ndim != 2 or centers.shape[1] != d or len(centers) == 0:
-            raise ConfigValueError(f"{_KEY}.centers", f"expected a non-empty list of rows of {d} "
-                                   f"numbers ([q, q'] of this arm)")
         if p.width is None:
             raise ConfigValueError(f"{_KEY}.width", "layout 'explicit' needs width")
         width = p.width

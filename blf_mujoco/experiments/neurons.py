@@ -39,7 +39,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from blf_mujoco import models, runner, scenario  # noqa: E402
-from blf_mujoco.approximators.rbf import rbf_grid  # noqa: E402
+from blf_mujoco.approximators.layouts import grid_centers  # noqa: E402
 from blf_mujoco.models import MODELS_DIR  # noqa: E402
 from blf_mujoco.plant import NominalModel  # noqa: E402
 
@@ -132,7 +132,7 @@ def capacity(name: str, quick: bool, rng: np.random.Generator) -> dict:
     grids = CAPACITY_GRIDS[name]
     for net in ("lwnn", "rbf"):
         for p in grids[net][: 3 if quick else None]:
-            c = rbf_grid(d, p)
+            c = grid_centers(d, p)
             h = 2.0 / (p - 1)
             best = None
             for ratio in (LWNN_RADII if net == "lwnn" else RBF_WIDTHS):
