@@ -332,7 +332,7 @@ class Panel:
         self.pad = max(3, self.size // 3)
         # Bar geometry: label | bar | "value / bound"; the bar keeps at least a fifth of the width.
         self.bar_x0 = self.pad + int(self.font.getlength("tau "))
-        text_w = int(self.font.getlength("0.000 / 0.00"))
+        text_w = int(self.font.getlength("0.000123 / 0.123"))  # widest "{:.3g} / {:.3g}"
         self.bar_x1 = max(self.width - 2 * self.pad - text_w, self.bar_x0 + self.width // 5)
         self.bar_h = max(3, int(self.size * 0.7))
         while len(self.title) > 4 and self.font.getlength(self.title) > self.width - 2 * self.pad:
