@@ -15,8 +15,9 @@ Presets (documented in docs/compare.md):
     scenario     the scenario's own [controller], unchanged
     blf_lwnn     the scenario's BLF gains with its LWNN (or the LWNN defaults if it has none)
     blf_none     the same gains with f_hat = 0: the ablation that shows what the NN adds
-    blf_rbf      the same gains with a Gaussian RBF network on a grid (He, Chen & Yin 2016), with the
-                 LWNN's grid size, learning rate and projection bound where the scenario has them
+    blf_rbf      the same gains with a Gaussian RBF network (He, Chen & Yin 2016): on the LWNN's grid,
+                 or allocated online (width mu/2) where the LWNN is, with its learning rate and
+                 projection bound where the scenario has them
     pd           PD, kp = M_ii(q0) w^2, kd = 2 zeta M_ii(q0) w (nominal M; w = 5 rad/s, zeta = 1)
     pd_gravity   the same PD plus the nominal model's gravity G(q)
     ctc          computed torque with the nominal model, kp = w^2, kd = 2 zeta w
@@ -58,7 +59,7 @@ PRESETS = {
     "scenario": "the scenario's own [controller], unchanged",
     "blf_lwnn": "BLF (the scenario's gains) with the locally weighted NN",
     "blf_none": "BLF (the scenario's gains) with f_hat = 0: no learning (ablation)",
-    "blf_rbf": "BLF (the scenario's gains) with a Gaussian RBF network on a grid",
+    "blf_rbf": "BLF (the scenario's gains) with a Gaussian RBF network (grid, or online like the LWNN)",
     "pd": f"PD, kp = M_ii(q0) w^2, kd = 2 zeta M_ii(q0) w, w = {PRESET_OMEGA:g} rad/s, zeta = {PRESET_ZETA:g}",
     "pd_gravity": "the PD preset plus gravity compensation from the nominal model",
     "ctc": f"computed torque, nominal model, kp = w^2, kd = 2 zeta w (w = {PRESET_OMEGA:g} rad/s)",
@@ -133,14 +134,18 @@ def preset_table(name: str, scn: scenario.Scenario, res: scenario.Resolved) -> d
         approx = {"kind": "none"}
     elif name == "blf_lwnn":
         approx = own if lw is not None else {"kind": "lwnn"}
-    else:  # blf_rbf: the LWNN's grid size, learning rate and projection bound where there is one
+    else:  # blf_rbf: the LWNN's layout, learning rate and projection bound where there is one
         approx = {"kind": "rbf"}
-        if lw is not None:
+        if lw is not None and lw["layout"] == "online":
+            # the same online allocation; a Gaussian of width mu/2 is 0.018 at the LWNN's radius
+            approx.update(layout="online", width=lw["mu"] / 2, capacity=lw["capacity"], s_gen=lw["w_gen"])
+        elif lw is not None:
             approx["grid_points"] = lw["grid_points"] if lw["layout"] == "grid" else 3
-            approx["gamma"] = lw["eta"]
-            approx["c_w"] = lw["c_theta"]
         else:
             approx["grid_points"] = 3
+        if lw is not None:
+            approx["gamma"] = lw["eta"]
+            approx["c_w"] = lw["c_theta"]
     return {**base, "approximator": approx}
 
 

@@ -75,3 +75,21 @@ def test_blf_with_rbf_learns_f_in_closed_loop(root):
     err = np.abs(s["f"] - s["f_hat"])[:, 0]
     assert err[s["t"] > 6].mean() < 0.05 * err[s["t"] < 0.5].mean()
     assert r.metrics["neurons"] == 9 and r.metrics["rms_e1_settled"][0] < 0.005
+
+
+def test_online_rbf_allocates_where_the_state_goes_and_is_continuous():
+    net = GaussianRBF(np.zeros((0, 2)), 1, width=0.3, gamma=10.0, capacity=4, s_gen=0.1, n_in=2)
+    out = np.zeros(1)
+    net.evaluate(np.array([0.0, 0.0]), out)
+    assert net.n_neurons == 1 and out[0] == 0.0
+    net.update(np.array([1.0]), 0.1)
+    before = net.evaluate(np.array([0.2, 0.0]), np.zeros(1)).copy()  # S = exp(-0.44) > s_gen
+    assert net.n_neurons == 1
+    after = net.evaluate(np.array([0.6, 0.0]), np.zeros(1))  # S = exp(-4) < s_gen: a new neuron
+    assert net.n_neurons == 2 and before[0] > 0
+    W = net.W.copy()
+    assert W[1, 0] == 0.0  # the new neuron starts at 0: f_hat is unchanged by the allocation
+    assert np.isclose(after[0], W[0, 0] * np.exp(-0.36 / 0.09))
+    for x in np.linspace(-3, 3, 30):
+        net.evaluate(np.array([x, x]), out)
+    assert net.n_neurons == 4  # capacity

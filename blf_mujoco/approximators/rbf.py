@@ -12,11 +12,14 @@ leakage of He et al. (bounded W without a projection, at the price of a bias tow
 then clip), which also gives f_hat an a-priori bound |f_hat_j| <= c_w sum_k S_k(X) (used by the
 feasibility check). The discrete update is one Euler step per control period.
 
-Centres lie on a full grid over the normalised box [-1, 1]^(2n), or are given explicitly. The
-same online allocation as the LWNN (place a neuron where none covers X) can reuse the LWNN's
-allocator; for now the layout is fixed.
+Centres lie on a full grid over the normalised box [-1, 1]^(2n), are given explicitly, or are
+allocated online as the LWNN's are (``layout = "online"``): a neuron is placed at the current
+normalised X when no allocated neuron has S_k(X) > s_gen and capacity is left. Its weights start
+at 0, so f_hat is continuous at the allocation. This is what makes the RBF network usable on 6-
+and 7-DOF arms, where a grid of 3^(2n) neurons is not.
 
-Unlike the LWNN, every neuron is non-zero everywhere: each step evaluates and updates all N.
+Unlike the LWNN, every neuron is non-zero everywhere: each step evaluates and updates all
+allocated neurons.
 """
 
 from __future__ import annotations
@@ -37,11 +40,22 @@ class GaussianRBF(Approximator):
     """f_hat = W^T S(X) with Gaussian S_k and the Lyapunov update W' = Gamma (S xi^T - sigma W)."""
 
     def __init__(self, centers, n_out: int, width: float, gamma: float, sigma: float = 0.0,
-                 c_w: float | None = None, offset=None, scale=None):
-        self.centers = np.array(centers, dtype=float)  # (N, 2n), normalised units
-        N, d = self.centers.shape
-        if N == 0:
-            raise ValueError("an RBF network needs at least one centre")
+                 c_w: float | None = None, offset=None, scale=None, capacity: int | None = None,
+                 s_gen: float | None = None, n_in: int | None = None):
+        centers = np.asarray(centers, dtype=float)
+        if centers.size == 0:
+            if n_in is None or s_gen is None:
+                raise ValueError("an RBF network needs at least one centre, or online allocation")
+            centers = centers.reshape(0, n_in)
+        N, d = centers.shape
+        self.capacity = int(capacity) if capacity is not None else N
+        if self.capacity < max(N, 1):
+            raise ValueError("capacity must hold the initial centres and at least one neuron")
+        self.s_gen = s_gen  # online allocation threshold, or None (fixed centres)
+        self.centers_buf = np.zeros((self.capacity, d))
+        self.centers_buf[:N] = centers
+        self.W_buf = np.zeros((self.capacity, n_out))
+        self.nf = N
         self.n_in = d
         self.n_out = n_out
         self.width = float(width)  # b, normalised units
@@ -52,11 +66,18 @@ class GaussianRBF(Approximator):
         self.c_w = None if c_w is None else float(c_w)  # projection bound, or none
         self.offset = np.zeros(d) if offset is None else np.asarray(offset, dtype=float)
         self.scale = np.ones(d) if scale is None else np.asarray(scale, dtype=float)
-        self.W = np.zeros((N, n_out))
         self._inv_b2 = 1.0 / self.width**2
         self._x = np.zeros(d)
-        self._diff = np.zeros((N, d))
-        self.S = np.zeros(N)  # S(X) at the last evaluated X
+        self._diff_buf = np.zeros((self.capacity, d))
+        self._S_buf = np.zeros(self.capacity)
+        self._views()
+
+    def _views(self) -> None:
+        N = self.nf
+        self.centers = self.centers_buf[:N]  # (N, 2n), normalised units
+        self.W = self.W_buf[:N]  # (N, n)
+        self.S = self._S_buf[:N]  # S(X) at the last evaluated X
+        self._diff = self._diff_buf[:N]
 
     def features(self, X: np.ndarray) -> np.ndarray:
         """S(X) (a copy), for all neurons."""
@@ -66,6 +87,14 @@ class GaussianRBF(Approximator):
     def evaluate(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
         np.subtract(X, self.offset, out=self._x)
         self._x /= self.scale
+        if self.s_gen is not None and self.nf < self.capacity:
+            np.subtract(self._x, self.centers, out=self._diff)
+            d2min = np.einsum("kd,kd->k", self._diff, self._diff).min() if self.nf else np.inf
+            if np.exp(-d2min * self._inv_b2) <= self.s_gen:  # no neuron covers X: add one at X, W = 0
+                self.centers_buf[self.nf] = self._x
+                self.W_buf[self.nf] = 0.0
+                self.nf += 1
+                self._views()
         np.subtract(self._x, self.centers, out=self._diff)
         np.einsum("kd,kd->k", self._diff, self._diff, out=self.S)
         self.S *= -self._inv_b2
@@ -93,10 +122,11 @@ class GaussianRBF(Approximator):
 
     @property
     def n_neurons(self) -> int:
-        return len(self.centers)
+        return self.nf
 
     def summary(self) -> dict:
-        out = {"neurons": self.n_neurons, "max_abs_weight": float(np.abs(self.W).max())}
+        out = {"neurons": self.n_neurons,
+               "max_abs_weight": float(np.abs(self.W).max()) if self.nf else 0.0}
         if self.c_w is not None:
             out["weights_at_bound_fraction"] = float(np.mean(np.abs(self.W) >= self.c_w))
         return out
@@ -107,7 +137,7 @@ class GaussianRBF(Approximator):
 
 class RBFParams(StrictModel):
     kind: Literal["rbf"] = "rbf"
-    layout: Literal["grid", "explicit"] = "grid"
+    layout: Literal["grid", "explicit", "online"] = "grid"
     centers: list[list[float]] | None = None  # explicit layout: N x 2n, in (normalised) X units
     grid_points: int = Field(default=5, ge=2)  # grid layout: points per input dimension
     width: PositiveFloat | None = None  # b of exp(-||x - c||^2 / b^2); default: the grid spacing
@@ -115,6 +145,8 @@ class RBFParams(StrictModel):
     sigma: NonNegativeFloat = 0.0  # sigma-modification (leakage)
     c_w: PositiveFloat | None = None  # projection bound on every weight; none by default
     normalize: bool = True  # X -> (X - box centre) / box half-width
+    capacity: int = Field(default=200, ge=1)  # online layout: most neurons allocated
+    s_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max S_k(X) <= s_gen
 
 
 _KEY = "controller.approximator"
@@ -123,12 +155,24 @@ _KEY = "controller.approximator"
 @register_approximator("rbf", RBFParams, "Gaussian RBF network (He, Chen & Yin 2016), fixed centres")
 def build_rbf(p: RBFParams, ctx: ApproximatorContext) -> GaussianRBF:
     d = 2 * ctx.n
-    centers = fixed_centers(p.layout, p.grid_points, p.centers, d)
+    set_ = p.model_fields_set
+    for key, layout in (("grid_points", "grid"), ("capacity", "online"), ("s_gen", "online")):
+        if key in set_ and p.layout != layout:
+            raise ConfigValueError(f"{_KEY}.{key}", f"is used only with layout {layout!r}, not {p.layout!r}")
+    if p.layout == "online":
+        if p.centers is not None:
+            raise ConfigValueError(f"{_KEY}.centers", "centers are only used with layout 'explicit'")
+        centers = np.zeros((0, d))
+    else:
+        centers = fixed_centers(p.layout, p.grid_points, p.centers, d)
     if p.layout == "grid":
         width = p.width if p.width is not None else 2.0 / (p.grid_points - 1)
     else:
         if p.width is None:
-            raise ConfigValueError(f"{_KEY}.width", "layout 'explicit' needs width")
+            raise ConfigValueError(f"{_KEY}.width", f"layout {p.layout!r} needs width")
         width = p.width
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
-    return GaussianRBF(centers, ctx.n, width, p.gamma, p.sigma, p.c_w, offset=offset, scale=scale)
+    online = p.layout == "online"
+    return GaussianRBF(centers, ctx.n, width, p.gamma, p.sigma, p.c_w, offset=offset, scale=scale,
+                       capacity=p.capacity if online else None, s_gen=p.s_gen if online else None,
+                       n_in=d)
