@@ -88,10 +88,14 @@ def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec,
         kernels.measure(qpos, qvel, noise_q[k], noise_qd[k], quant_q, quant_qd, qm, qdm)
         code = kernels.blf_errors(qm, qdm, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, e1, alpha1, e2,
                                   alpha1_dot, xi, s, X)
-        if code != 0:
+        if code != 0:  # as BLFController._errors: no value of another instant in the breach row
             for i in range(n):
                 tau[i] = math.nan
                 tau_applied[i] = math.nan
+                f_hat[i] = math.nan
+                tau_r[i] = math.nan
+                e3[i] = math.nan
+                minv_e3[i] = math.nan
             kernels.plant_true_f(pm, pd, qfrc_passive, qfrc_bias, rhs, f)
             _row(k, t, rec, qpos, qvel, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, tau_r,
                  f_hat, minv_e3, qm, qdm, tau_applied, n_active, 0, n_fields, nf[0])

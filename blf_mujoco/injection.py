@@ -18,10 +18,17 @@ from typing import Annotated, Literal
 
 import mujoco
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.schema import NonNegativeFloat, NonNegPerJoint, PerJoint, PositiveFloat, StrictModel
+from blf_mujoco.schema import (
+    NonNegativeFloat,
+    NonNegPerJoint,
+    PerJoint,
+    PositiveFloat,
+    StrictModel,
+    register_kind_tags,
+)
 
 # --------------------------------------------------------------------------------------- schemas
 class _Dist(StrictModel):
@@ -52,6 +59,7 @@ class PeriodicDist(_Dist):
 
 
 Disturbance = Annotated[WhiteDist | StepDist | ImpulseDist | PeriodicDist, Field(discriminator="kind")]
+register_kind_tags("white", "step", "impulse", "periodic")
 
 
 class SensorCfg(StrictModel):
@@ -71,6 +79,12 @@ class PayloadCfg(StrictModel):
     body: str | None = None  # body it is attached to; None: the last body of the chain
     t_on: NonNegativeFloat = 0.0  # s: the payload is picked up at t_on (0: there from the start)
     t_off: float | None = None  # s: and dropped at t_off
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.t_off is not None and self.t_off <= self.t_on:
+            raise ValueError(f"t_off = {self.t_off} must be after t_on = {self.t_on}")
+        return self
 
 
 class PlantRandomCfg(StrictModel):

@@ -72,18 +72,30 @@ def sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
 def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, e1, alpha1, e2, alpha1_dot, xi, s, X):
     """e1, alpha1 (6), e2, alpha1', xi (11), s (13) and the NN input X = [q, q'].
 
-    Returns 0, or 1 + i if |e1_i| >= k1_i, or 1 + n + i if |e2_i| >= k2_i (also for NaN).
+    Returns 0, or 1 + i if |e1_i| >= k1_i, or 1 + n + i if |e2_i| >= k2_i (also for NaN). On a
+    breach the signals that the law no longer defines at this instant are set to NaN (alpha1, e2
+    for an e1 breach; alpha1', xi, s for both), so that no value of another instant is recorded.
     """
     n = q.shape[0]
+    code = 0
     for i in range(n):
         e1[i] = q[i] - yd[i]
-        if not abs(e1[i]) < k1[i]:
-            return 1 + i
-    for i in range(n):
-        alpha1[i] = yd_dot[i] - lambda1[i] * e1[i]
-        e2[i] = qd[i] - alpha1[i]
-        if not abs(e2[i]) < k2[i]:
-            return 1 + n + i
+        if code == 0 and not abs(e1[i]) < k1[i]:
+            code = 1 + i
+    if code == 0:
+        for i in range(n):
+            alpha1[i] = yd_dot[i] - lambda1[i] * e1[i]
+            e2[i] = qd[i] - alpha1[i]
+            if code == 0 and not abs(e2[i]) < k2[i]:
+                code = 1 + n + i
+    else:
+        alpha1[:] = math.nan
+        e2[:] = math.nan
+    if code != 0:
+        alpha1_dot[:] = math.nan
+        xi[:] = math.nan
+        s[:] = math.nan
+        return code
     for i in range(n):
         alpha1_dot[i] = yd_ddot[i] - lambda1[i] * (qd[i] - yd_dot[i])
         g2 = k2[i] * k2[i] - e2[i] * e2[i]

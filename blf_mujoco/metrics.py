@@ -18,7 +18,8 @@ CONSTRAINT_KEYS = {"q": "q", "qd": "qd", "tau": "tau_cmd", "e1": "e1", "e2": "e2
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(x**2, axis=0)) if len(x) else np.full(x.shape[1:], np.nan)
+    """Root mean square over time; rows with NaN (a breach row's uncomputed signals) are skipped."""
+    return np.sqrt(np.nanmean(x**2, axis=0)) if len(x) else np.full(x.shape[1:], np.nan)
 
 
 def _maxabs(x: np.ndarray) -> np.ndarray:
@@ -45,7 +46,9 @@ def compute(
     t = series["t"]
     steps = len(t)
     settled = t > settle_time
-    e1 = series["e1"] if "e1" in series else series["q"] - series["yd"]
+    # Tracking is scored on the true state; the controller's own e1 (from the measured q) is a
+    # barrier signal, counted under violations/min_margin "e1".
+    e1 = series["q"] - series["yd"]
     by_name = {c.name: c for c in constraints}
 
     m: dict = {}

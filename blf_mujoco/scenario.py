@@ -35,8 +35,13 @@ from blf_mujoco.schema import (
     PosPerJoint,
     StrictModel,
     broadcast_per_joint,
+    register_kind_tags,
     validate_table,
 )
+
+
+#: Most control periods one run may record (each is a row of every time-series column).
+MAX_STEPS = 20_000_000
 
 
 class MetaCfg(StrictModel):
@@ -89,6 +94,7 @@ class SetpointRefCfg(StrictModel):
 
 
 ReferenceCfg = Annotated[SinusoidRefCfg | SetpointRefCfg, Field(discriminator="kind")]
+register_kind_tags("sinusoid", "setpoint")
 
 
 class NominalCfg(StrictModel):
@@ -222,9 +228,21 @@ def from_dict(table: dict, source: str) -> Scenario:
                                    f"{', '.join(models.model_names())}")
         model_params = validate_table(models.get_model(cfg.model.name).params, cfg.model.params,
                                       "model.params")
+        approx = getattr(ctrl, "approximator", None)
+        if isinstance(approx, dict):  # a nested registry table: check it now, not at build time
+            from blf_mujoco.approximators import approximator_kinds, get_approximator
+
+            if approx.get("kind") not in approximator_kinds():
+                raise ConfigValueError("controller.approximator.kind", f"unknown approximator "
+                                       f"{approx.get('kind')!r}; known: {', '.join(approximator_kinds())}")
+            validate_table(get_approximator(approx["kind"]).params, approx, "controller.approximator")
         steps = cfg.sim.t_end / (cfg.sim.timestep * cfg.sim.control_decimation)
         if steps < 1:
             raise ConfigValueError("sim.t_end", "shorter than one control period")
+        if steps > MAX_STEPS:
+            raise ConfigValueError("sim.timestep", f"sim.t_end / (timestep x control_decimation) = "
+                                   f"{steps:.3g} control periods; at most {MAX_STEPS:.0e} are recorded "
+                                   f"(shorten the run or use a longer step)")
         if cfg.metrics.settle_time >= cfg.sim.t_end:
             raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
         if not cfg.video.file.lower().endswith(".mp4"):

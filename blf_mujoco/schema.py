@@ -16,7 +16,7 @@ from blf_mujoco.errors import ConfigValueError
 
 
 class StrictModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True, allow_inf_nan=False)
 
 
 class _PerJointMarker:
@@ -55,6 +55,13 @@ def broadcast_per_joint(model: StrictModel, n: int, prefix: str) -> StrictModel:
 
 
 _UNION_TAGS = {"float", "int", "str", "bool", "constrained-float", "constrained-int"}
+#: ``kind`` values of tagged unions: pydantic puts them in error locations, the file does not have them.
+_KIND_TAGS: set[str] = set()
+
+
+def register_kind_tags(*kinds: str) -> None:
+    """Declare the ``kind`` values of a discriminated union, so that error keys leave them out."""
+    _KIND_TAGS.update(kinds)
 _TYPE_ERRORS = {"float_type", "list_type", "int_type", "string_type", "bool_type", "dict_type",
                 "model_type", "float_parsing", "int_from_float"}
 
@@ -64,7 +71,7 @@ def _key(loc: tuple, prefix: str) -> str:
     for p in loc:
         if isinstance(p, int):
             key += f"[{p}]"
-        elif p in _UNION_TAGS or p.startswith("list["):
+        elif p in _UNION_TAGS or p in _KIND_TAGS or p.startswith("list["):
             continue
         else:
             key = f"{key}.{p}" if key else p
@@ -84,6 +91,8 @@ def _format_pydantic_errors(errors: list[dict], prefix: str) -> tuple[str, str]:
     if kind == "missing":
         return key, "missing required key"
     got = err.get("input")
+    if kind == "value_error":  # our own validators: their message says it all
+        return key, err["msg"].removeprefix("Value error, ")
     if not telling and len({e["type"] for e in same}) > 1:
         return key, f"expected a number or a list of numbers, one per joint (got {got!r})"
     return key, f"{err['msg'].rstrip('.')} (got {got!r})"

@@ -1,6 +1,8 @@
 """Scenario validation: every bad input is one line naming the file and key, exit 2, nothing written."""
 
 import subprocess
+
+import numpy as np
 import sys
 import tomllib
 
@@ -116,3 +118,26 @@ def test_unreadable_files(tmp_path, content, text):
     assert not (tmp_path / "o").exists()
     with pytest.raises(ScenarioError, match=text):
         scenario.load(p)
+
+
+@pytest.mark.parametrize("override,key", [
+    ("sim.t_end=inf", "sim.t_end"),
+    ("initial.q=nan", "initial.q"),
+    ("reference.amplitude=nan", "reference.amplitude"),
+    ("sim.timestep=1e-9", "sim.timestep"),
+    ("controller.approximator.etaa=1", "controller.approximator.etaa"),
+    ("controller.approximator.w_gen=0.5", "controller.approximator.w_gen"),  # not used by paper13
+    ('disturbances=[{kind="step"}]', "disturbances[0].amplitude"),
+])
+def test_non_finite_huge_and_unused_values_are_errors(paper, override, key):
+    err = _error(paper, [override])
+    assert err.key == key, str(err)
+
+
+def test_tracking_metrics_use_the_true_state_not_the_measured_one(paper):
+    scn = scenario.load(paper, ["sim.t_end=3", "sensor.q_noise=0.01", "metrics.settle_time=1"])
+    res, r = runner.run_scenario(scn, None)
+    s, m = r.series, r.metrics
+    true_rms = float(np.sqrt(np.mean((s["q"] - s["yd"])[s["t"] > 1] ** 2)))
+    meas_rms = float(np.sqrt(np.mean(s["e1"][s["t"] > 1] ** 2)))
+    assert np.isclose(m["rms_e1_settled"][0], true_rms) and meas_rms > 1.5 * true_rms

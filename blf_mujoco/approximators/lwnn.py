@@ -166,6 +166,9 @@ _KEY = "controller.approximator"
 @register_approximator("lwnn", LWNNParams, "locally weighted NN of sect. 3.2, fixed centres")
 def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
     d = 2 * ctx.n
+    for key, layout in (("grid_points", "grid"), ("capacity", "online"), ("w_gen", "online")):
+        if key in p.model_fields_set and p.layout != layout:
+            raise ConfigValueError(f"{_KEY}.{key}", f"is used only with layout {layout!r}, not {p.layout!r}")
     if p.layout == "paper13":
         if ctx.n != 1:
             raise ConfigValueError(f"{_KEY}.layout", f"'paper13' is the one-link layout (2 inputs); "

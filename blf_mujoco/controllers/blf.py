@@ -88,7 +88,9 @@ class BLFController(Controller):
         code = kernels.blf_errors(q, qd, ref.yd, ref.yd_dot, ref.yd_ddot, self.lambda1, self.k1,
                                   self.k2, self.e1, self.alpha1, self.e2, self.alpha1_dot, self.xi,
                                   self.s, self.X)
-        if code:
+        if code:  # the law is undefined here: record no value of another instant
+            for signal in (self.f_hat, self.tau_r, self.e3, self.minv_e3):
+                signal.fill(np.nan)
             raise breach_from_code(code, self)
 
     def _torque(self, q, tau) -> None:
