@@ -134,10 +134,11 @@ def test_non_finite_huge_and_unused_values_are_errors(paper, override, key):
     assert err.key == key, str(err)
 
 
-def test_tracking_metrics_use_the_true_state_not_the_measured_one(paper):
-    scn = scenario.load(paper, ["sim.t_end=3", "sensor.q_noise=0.01", "metrics.settle_time=1"])
+def test_tracking_metrics_use_the_true_state_not_the_measured_one(root):
+    scn = scenario.load(root / "scenarios" / "paper_one_link_corrected.toml",
+                        ["sim.t_end=6", "sensor.q_noise=0.01", "metrics.settle_time=3"])
     res, r = runner.run_scenario(scn, None)
     s, m = r.series, r.metrics
-    true_rms = float(np.sqrt(np.mean((s["q"] - s["yd"])[s["t"] > 1] ** 2)))
-    meas_rms = float(np.sqrt(np.mean(s["e1"][s["t"] > 1] ** 2)))
+    true_rms = float(np.sqrt(np.mean((s["q"] - s["yd"])[s["t"] > 3] ** 2)))
+    meas_rms = float(np.sqrt(np.mean(s["e1"][s["t"] > 3] ** 2)))
     assert np.isclose(m["rms_e1_settled"][0], true_rms) and meas_rms > 1.5 * true_rms
