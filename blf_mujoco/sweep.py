@@ -163,9 +163,12 @@ def run_point(base: str, overrides: list[str], run_dir: str, point: dict[str, An
     from blf_mujoco import metrics as metrics_mod
     from blf_mujoco import runner, scenario
 
+    from blf_mujoco import __version__
+
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_write(run_dir / "params.json", json.dumps(point, indent=2) + "\n")
+    _atomic_write(run_dir / "params.json", json.dumps({"point": point, "overrides": overrides,
+                                                       "blf_mujoco": __version__}, indent=2) + "\n")
     try:
         res = scenario.resolve(scenario.load(base, overrides))
         (run_dir / "scenario.toml").write_text(scenario.to_toml(res.to_dict()))
@@ -314,7 +317,7 @@ def run_sweep(path: str | Path, out: Path | None = None, executor: str = "local"
     # Check the keys once in this process (a typo fails the whole sweep, before any run).
     first = scenario.load(base, overrides_for(cfg, pts[0]))
     del first
-    todo, rows = [], []
+    todo, rows, seen = [], [], set()
     for p in pts:
         ov = overrides_for(cfg, p)
         try:
@@ -322,12 +325,19 @@ def run_sweep(path: str | Path, out: Path | None = None, executor: str = "local"
             h = run_hash(scenario.to_toml(res.to_dict()))
         except ScenarioError as exc:
             h = run_hash("\n".join(ov))
-            rows.append(row(p, h, None, f"{exc.key}: {exc.message}"))
+            if h not in seen:
+                seen.add(h)
+                rows.append(row(p, h, None, f"{exc.key}: {exc.message}"))
             continue
+        if h in seen:  # the same resolved scenario twice (a repeated grid value): one run, one row
+            continue
+        seen.add(h)
         run_dir = out / "runs" / h
-        done = run_dir / "metrics.json"
+        done, failed = run_dir / "metrics.json", run_dir / "error.json"
         if done.is_file():
             rows.append(row(p, h, json.loads(done.read_text()), None))
+        elif failed.is_file():  # invalid at build time last time: the same again, no rerun
+            rows.append(row(p, h, None, json.loads(failed.read_text())["error"]))
         else:
             todo.append((p, ov, run_dir))
     out.mkdir(parents=True, exist_ok=True)
@@ -356,7 +366,7 @@ def run_sweep(path: str | Path, out: Path | None = None, executor: str = "local"
             shutdown()
     _write_table(rows, out / "results.csv")
     summary = summarise(rows)
-    summary.update(name=cfg.name, base=str(base), points=len(pts), resumed=skipped)
+    summary.update(name=cfg.name, base=str(base), points=len(pts), distinct=len(rows), resumed=skipped)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "summary.md").write_text(summary_markdown(summary))
     if cfg.plots:

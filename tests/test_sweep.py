@@ -91,3 +91,12 @@ def test_the_same_sweep_on_a_dask_local_cluster(tmp_path, root):
 def test_dask_executor_needs_an_address():
     with pytest.raises(ScenarioError, match="address"):
         sweep.make_executor("dask", None, None)
+
+
+def test_repeated_points_run_once(tmp_path, root):
+    body = 'set = ["sim.t_end=2.5"]\n[sweep.grid]\n"controller.k1" = [0.4, 0.5, 0.5]\n'
+    s = sweep.run_sweep(_write(tmp_path, root, body), tmp_path / "o", workers=1, progress=False)
+    assert s["points"] == 3 and s["distinct"] == 2 and s["runs"] == 2
+    assert len(list((tmp_path / "o" / "runs").iterdir())) == 2
+    params = json.loads(next((tmp_path / "o" / "runs").iterdir()).joinpath("params.json").read_text())
+    assert set(params) == {"point", "overrides", "blf_mujoco"}
