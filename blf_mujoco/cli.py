@@ -193,7 +193,24 @@ def cmd_list(args) -> int:
     root = models.MODELS_DIR.parent / "scenarios"
     if root.is_dir():
         print("scenarios:    " + ", ".join(sorted(str(p.relative_to(root.parent)) for p in root.glob("*.toml"))))
+        print("sweeps:       " + ", ".join(sorted(str(p.relative_to(root.parent)) for p in root.glob("sweeps/*.toml"))))
     return 0
+
+
+def _number(low: float, integer: bool = False):
+    """An argparse type: a number >= low (integer if asked), or a one-line usage error."""
+
+    def parse(text: str):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if integer else 'a number'}, "
+                                             f"got {text!r}") from None
+        if not value >= low:  # also NaN
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {text}")
+        return value
+
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -225,10 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("scenario", help="scenario TOML file")
     k.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (as in run), repeatable")
-    k.add_argument("--epsilon", type=float, default=None,
+    k.add_argument("--epsilon", type=_number(0.0), default=None,
                    help="bound on the NN's local approximation error (26) for reading (b); default 0 "
                         "(sup abs(f) of the nominal model when f_hat = 0)")
-    k.add_argument("--samples", type=int, default=4000, help="random samples for the maxima (default 4000)")
+    k.add_argument("--samples", type=_number(1, integer=True), default=4000,
+                   help="random samples for the maxima (default 4000)")
     k.add_argument("--json", metavar="FILE", help="also write the report as JSON")
     k.set_defaults(func=cmd_check)
     g = sub.add_parser("reproduce", help="rerun the scenarios behind the generated docs pages and rewrite them")

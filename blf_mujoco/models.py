@@ -94,13 +94,14 @@ class RobotParams(StrictModel):
     """Parameters of the example-robot-data arms."""
 
     armature: NonNegativeFloat = 0.0  # kg m^2, added to every arm joint (rotor inertia the URDF omits)
+    contacts: bool = False  # collisions between links and with the floor (off: no contact forces)
 
 
 def _robot(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
     def build(params: RobotParams) -> mujoco.MjSpec:
         from blf_mujoco import robots
 
-        return robots.build_spec(name, armature=params.armature)
+        return robots.build_spec(name, armature=params.armature, contacts=params.contacts)
 
     return build
 

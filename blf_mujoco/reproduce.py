@@ -179,13 +179,13 @@ def arms_page(docs: Path) -> Path:
         "",
         "Each scenario tracks a sinusoid in every joint for three periods (2 pi s each) from rest, inside",
         "a constraint box taken from the robot's URDF limits (the scenario files say how). The NN is the",
-        "locally weighted network with fields allocated online in the state normalised by the box",
-        "(`layout = \"online\"`). rms values aggregate the joints (root mean square over joints of the",
-        "per-joint rms). The last column reruns the same scenario with f_hat = 0.",
+        "locally weighted network in the state normalised by the box; the NN column gives its layout",
+        "(`online`: fields allocated where the state goes). rms values aggregate the joints (root mean",
+        "square over joints of the per-joint rms). The last column reruns the same scenario with f_hat = 0.",
         "",
         "| scenario | n | status | violations (all) | min margin q / q' / tau | rms e1 by period (rad) | "
-        "rms f - f_hat by period (rad/s^2) | fields | rms e1 with f_hat = 0 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "rms f - f_hat by period (rad/s^2) | NN | fields | rms e1 with f_hat = 0 |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, res, m, m0 in rows:
         viol = sum(sum(v) for v in m["violations"].values())
@@ -194,8 +194,9 @@ def arms_page(docs: Path) -> Path:
         f_per = " → ".join(f"{_agg(v):.2f}" for v in m["rms_f_tilde_by_period"])
         ablation = (f"{_agg(m0['rms_e1']):.4f}" if m0["status"] == "ok"
                     else f"{m0['status']}: {m0['stop_reason']}".replace("|", "\\|"))
+        layout = res.controller.approximator.get("layout", "grid")
         lines.append(f"| `{name}` | {res.n} | {m['status']} | {viol} | {margins} | {e_per} | {f_per} | "
-                     f"{m['neurons']} | {ablation} |")
+                     f"{layout} | {m['neurons']} | {ablation} |")
     def count(pred) -> str:
         names = [name for name, res, m, m0 in rows if pred(m, m0)]
         return f"{len(names)} of {len(rows)}" + (f" ({', '.join(names)})" if 0 < len(names) < len(rows) else "")

@@ -9,7 +9,8 @@ Nothing of the package is copied into this repository. For each robot the URDF i
    remain as geoms, so every link is still drawn (MuJoCo reads STL, OBJ and MSH);
 4. MuJoCo compiles the URDF (``<mujoco><compiler .../></mujoco>`` extension: keep visuals, absolute
    paths, no inertia balancing, no fusing of static bodies);
-5. contacts are disabled (option flag) unless a scenario turns them on, joint friction loss from
+5. contacts are disabled (option flag) unless a scenario turns them on (``[model.params]
+   contacts = true``), joint friction loss from
    the URDF is set to 0 (it would enter the dynamics through constraint forces, which the ground
    truth f = M^-1 (qfrc_passive - qfrc_bias) does not see; damping is kept), one ``<motor>`` with
    gear 1 is added per arm joint (ctrlrange set later from the scenario's tau_d), and a light, a
@@ -145,17 +146,21 @@ def prepared_urdf(name: str) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def build_spec(name: str, armature: float = 0.0) -> mujoco.MjSpec:
-    """A fresh MjSpec of the robot (steps 1-5); ``armature`` (kg m^2) is added to every arm joint."""
+def build_spec(name: str, armature: float = 0.0, contacts: bool = False) -> mujoco.MjSpec:
+    """A fresh MjSpec of the robot (steps 1-5); ``armature`` (kg m^2) is added to every arm joint;
+    ``contacts`` keeps collisions on (the links' collision meshes with each other and the floor;
+    MuJoCo excludes parent-child pairs). Contact forces are not part of the ground truth f."""
     robot = ROBOTS[name]
     spec = mujoco.MjSpec.from_string(prepared_urdf(name))
     spec.modelname = name
     spec.option.timestep = 0.001
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
-    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    if not contacts:
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     for geom in spec.geoms:
-        geom.contype = 0
-        geom.conaffinity = 0
+        if not contacts:
+            geom.contype = 0
+            geom.conaffinity = 0
         geom.rgba = [0.75, 0.75, 0.78, 1.0]
     for jn in robot.arm_joints:
         j = spec.joint(jn)
@@ -183,8 +188,8 @@ def build_spec(name: str, armature: float = 0.0) -> mujoco.MjSpec:
     floor.type = mujoco.mjtGeom.mjGEOM_PLANE
     floor.size = [2.0, 2.0, 0.05]
     floor.rgba = [0.85, 0.85, 0.85, 1.0]
-    floor.contype = 0
-    floor.conaffinity = 0
+    floor.contype = 1 if contacts else 0
+    floor.conaffinity = 1 if contacts else 0
     key = spec.add_key()
     key.name = "home"
     key.qpos = [0.0] * len(robot.arm_joints)

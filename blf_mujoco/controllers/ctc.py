@@ -9,7 +9,10 @@ Two kinds share this law and differ only in the model:
 
 - ``ctc_oracle`` uses the plant's *exact* model (``ControllerContext.oracle``, compiled separately
   from the plant's own spec). No real controller has that: it is an ORACLE, an upper bound for
-  comparisons, and it says so in its summary (``"oracle": True``) and in compare tables.
+  comparisons, and it says so in its summary (``"oracle": True``) and in compare tables. Its model
+  has the plant's masses and damping (``[plant]``) and follows the payload as it is picked up and
+  dropped, but has nothing of what acts through constraint forces (Coulomb friction, contacts) and
+  nothing of the ``[[disturbances]]``: "exact" means the plant's rigid-body model, not its every input.
 - ``ctc`` uses the controller's nominal model (``[nominal]``, possibly perturbed): the model-based
   baseline a user with a model of the arm would write.
 
