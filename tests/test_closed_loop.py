@@ -72,9 +72,11 @@ def test_reduced_torque_breach_is_counted_as_saturation(root):
     assert m["status"] == "breached"
 
 
-@pytest.mark.slow
 def test_full_horizon_reproduction_claims(root):
+    """The paper's horizon (10 pi s): what docs/reproduction.md reports."""
     _, pub = _run(root, "paper_one_link")
     _, cor = _run(root, "paper_one_link_corrected")
     assert pub.metrics["status"] == cor.metrics["status"] == "ok"
     assert cor.metrics["max_abs_e1_settled"][0] < 0.025
+    assert all(sum(v) == 0 for m in (pub.metrics, cor.metrics) for v in m["violations"].values())
+    assert pub.metrics["max_abs_e1_settled"][0] > 0.025  # as published, e1 does not get near 0
