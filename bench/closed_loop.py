@@ -9,7 +9,9 @@ repeated, it times:
   bare, compiled loop   the same mj_step called from a numba loop (MuJoCo's own cost)
   closed loop, compiled the runner's compiled engine: BLF law + NN + plant step + recording
   closed loop, Python   the runner's Python engine (same kernels, Python between them)
-  closed loop, f_hat=0  compiled engine with approximator "none" (gives the NN's share)
+
+and the NN's share of the compiled loop's time (``nn_time_share`` of the run's metrics: the NN's
+evaluate and update are timed inside the compiled loop with the monotonic clock).
 
 and prints the median microseconds per control step, the ratio closed/bare (the target is
 <= 2 for Panda at 1 kHz with the online NN, against the Python-loop mj_step a user would write)
@@ -63,7 +65,7 @@ def bare_compiled(model, steps) -> float:
     return (time.perf_counter() - t) / steps
 
 
-def closed(path, overrides, steps, engine, must_finish=True) -> tuple[float, dict]:
+def closed(path, overrides, steps, engine) -> tuple[float, dict]:
     dt = scenario.resolve(scenario.load(path, overrides)).control_dt
     t_end = steps * dt
     scn = scenario.load(path, overrides + [f"sim.t_end={t_end}", f'sim.engine="{engine}"',
@@ -72,7 +74,7 @@ def closed(path, overrides, steps, engine, must_finish=True) -> tuple[float, dic
     setup = runner.build(res)
     r = runner.simulate(setup)
     m = r.metrics
-    if m["steps"] < (steps if must_finish else min(steps, 500)):
+    if m["steps"] < steps:
         raise RuntimeError(f"{path.name}: the run stopped early ({m['stop_reason']})")
     return m["wall_time_s"] / m["steps"], m
 
@@ -91,20 +93,18 @@ def main() -> None:
         # Warm up every path once (numba compilation, caches).
         bare_compiled(model_c, 10)
         closed(path, extra, 200, "compiled")
-        none = extra + ['controller.approximator={kind="none"}']
-        closed(path, none, 200, "compiled", must_finish=False)
-        samples = {k: [] for k in ("bare_py", "bare_cc", "closed_cc", "closed_py", "closed_none")}
+        samples = {k: [] for k in ("bare_py", "bare_cc", "closed_cc", "closed_py")}
+        shares = []
         info = {}
         for _ in range(args.repeats):
             samples["bare_py"].append(bare_python(model, args.steps))
             samples["bare_cc"].append(bare_compiled(model_c, args.steps))
             t, info = closed(path, extra, args.steps, "compiled")
             samples["closed_cc"].append(t)
+            shares.append(info.get("nn_time_share", 0.0))
             samples["closed_py"].append(closed(path, extra, args.steps, "python")[0])
-            # Without the NN Panda breaches a barrier after about 0.8 s: its cost per step is taken over
-            # the steps it ran.
-            samples["closed_none"].append(closed(path, none, args.steps, "compiled", must_finish=False)[0])
         med = {k: statistics.median(v) * 1e6 for k, v in samples.items()}  # us per step
+        med["nn_share"] = statistics.median(shares)
         rows.append((arm, res.n, res.control_dt, med, info))
 
     print(f"median over {args.repeats} interleaved repeats of {args.steps} control steps; "
@@ -115,7 +115,7 @@ def main() -> None:
     print(head)
     print("-" * len(head))
     for arm, n, dt, med, info in rows:
-        share = max(0.0, 1.0 - med["closed_none"] / med["closed_cc"])
+        share = med["nn_share"]
         print(f"{arm:9s} {n:2d} {1e-3 / dt:4.0f} {med['bare_py']:8.2f} {med['bare_cc']:8.2f} {med['closed_cc']:8.2f} "
               f"{med['closed_py']:8.2f} {med['closed_cc'] / med['bare_py']:10.2f} "
               f"{med['closed_cc'] / med['bare_cc']:10.2f} {med['closed_py'] / med['bare_py']:10.2f} "
@@ -124,7 +124,7 @@ def main() -> None:
     print("\nbare py: mujoco.mj_step in a Python loop; bare cc: mj_step in a compiled loop;")
     print("loop cc / loop py: full closed loop (controller, NN, step, recording), compiled / Python engine;")
     print("RTF cc: real-time factor of the compiled closed loop (simulated time / wall time);")
-    print("NN share: 1 - (compiled loop with f_hat = 0) / (compiled loop with the NN).")
+    print("NN share: the NN's evaluate + update time over the compiled loop's time (timed in the loop).")
 
 
 if __name__ == "__main__":

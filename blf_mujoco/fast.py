@@ -69,7 +69,7 @@ def _row(k, t, rec, q, qd, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, 
 
 
 @njit(cache=True)
-def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec, counts):
+def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec, counts, timing):
     """Control periods k0 .. k1-1. Returns (rows done, code): code 0 ok, > 0 a barrier code of
     :func:`kernels.blf_errors` (the breach row recorded with NaN torque), -1 non-finite state."""
     pm, pd, qpos, qvel, ctrl, qfrc_bias, qfrc_passive, lo, hi, rhs, f, qfrc_applied, dist = plant
@@ -81,6 +81,7 @@ def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec,
     (kind, x_off, x_scale, centers, mu2, theta, nf, mu2_new, allocate, w_gen, xn, active, wbar, phi,
      dt_eta, c_theta) = nn
     n_active, n_fields = counts
+    clock, nn_ns = timing  # int64 (2,) scratch for the clock; int64 (1,) accumulated NN time
     n = qpos.shape[0]
     for k in range(k0, k1):
         t = k * dt
@@ -102,12 +103,16 @@ def closed_loop(k0, k1, dt, substeps, plant, sensor, nominal, ref, blf, nn, rec,
             return k + 1, code
         na = 0
         if kind == 1:
+            t0 = kernels.monotonic_ns(clock)
             na = kernels.lwnn_evaluate(X, x_off, x_scale, centers, mu2, theta, nf, mu2_new, allocate,
                                        w_gen, xn, active, wbar, phi, f_hat)
+            nn_ns[0] += kernels.monotonic_ns(clock) - t0
         kernels.blf_torque(nm, nd, nqpos, M, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
                            xi, minv_e3, u, k3_, decay, k3dt)
         if kind == 1:
+            t0 = kernels.monotonic_ns(clock)
             kernels.lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta)
+            nn_ns[0] += kernels.monotonic_ns(clock) - t0
         kernels.delay(ring, k, tau, tau_applied)
         kernels.plant_true_f(pm, pd, qfrc_passive, qfrc_bias, rhs, f)
         _row(k, t, rec, qpos, qvel, yd, yd_dot, yd_ddot, tau, f, e1, e2, e3, alpha1, xi, tau_r, f_hat,
@@ -152,7 +157,13 @@ class CompiledLoop:
         b = recorder.buffers
         self.rec = (recorder.t,) + tuple(b[name] for name in REC_NAMES)
         self.counts = (n_active, n_fields)
+        self.timing = (np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64))
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         return closed_loop(k0, k1, self.dt, self.substeps, self.plant, self.sensor, self.nominal,
-                           self.ref, self.blf, self.nn, self.rec, self.counts)
+                           self.ref, self.blf, self.nn, self.rec, self.counts, self.timing)
+
+    @property
+    def nn_time_s(self) -> float:
+        """Seconds spent in the NN (evaluate and update) so far."""
+        return float(self.timing[1][0]) * 1e-9

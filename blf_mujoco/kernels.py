@@ -51,6 +51,18 @@ mj_fullM = types.ExternalFunction("mj_fullM", types.void(types.intp, types.intp,
 mj_solveM = types.ExternalFunction(
     "mj_solveM", types.void(types.intp, types.intp, types.uintp, types.uintp, types.intc))
 
+# The monotonic clock, for timing the NN's share of a compiled step (about 25 ns a read).
+_clock_gettime = types.ExternalFunction("clock_gettime", types.intc(types.intc, types.uintp))
+_CLOCK_MONOTONIC = 1
+
+
+@njit(cache=True)
+def monotonic_ns(buf):
+    """Nanoseconds of CLOCK_MONOTONIC; ``buf`` is an int64 array of 2 (struct timespec)."""
+    _clock_gettime(_CLOCK_MONOTONIC, buf.ctypes.data)
+    return buf[0] * 1_000_000_000 + buf[1]
+
+
 _Z_MAX = 18.0  # tanh(18) = 1 - 4.6e-16 < 1 in double precision
 
 

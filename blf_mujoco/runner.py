@@ -319,6 +319,9 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
     result = finish(setup, rec, {"n_active": n_active, "n_fields": n_fields}, stop_reason, diverged,
                     wall, controller)
     result.metrics["engine"] = engine
+    if approx is not None and approx.n_neurons > 0 and wall > 0:
+        nn_s = loop.nn_time_s if engine == "compiled" else getattr(controller, "nn_time_ns", 0) * 1e-9
+        result.metrics["nn_time_share"] = nn_s / wall  # share of the closed loop's wall time in the NN
     return result
 
 

@@ -8,7 +8,7 @@ from blf_mujoco import envs, runner, scenario
 from blf_mujoco.errors import ScenarioError
 
 # Metrics that depend on the machine's speed or name the engine, not on the run.
-_TIMING = {"wall_time_s", "realtime_factor", "engine"}
+_TIMING = {"wall_time_s", "realtime_factor", "engine", "nn_time_share"}
 
 
 def _episode(env, policy):

@@ -38,6 +38,7 @@ implies; ``"tau_zero"`` gives tau(0) = 0, e3(0) = -tau_r(0), as the theorem assu
 
 from __future__ import annotations
 
+import time
 from typing import Any, Literal
 
 import numpy as np
@@ -77,6 +78,7 @@ class BLFController(Controller):
         self.X = np.zeros(2 * n)
         self.v, self.u = z(), z()
         self._tau0 = z()
+        self.nn_time_ns = 0  # time spent in the approximator (Python engine), for its share of a step
         self.signals = {
             "e1": self.e1, "e2": self.e2, "e3": self.e3, "alpha1": self.alpha1, "xi": self.xi,
             "tau_r": self.tau_r, "f_hat": self.f_hat, "minv_e3": self.minv_e3,
@@ -120,9 +122,13 @@ class BLFController(Controller):
 
     def compute(self, t, q, qd, ref: RefSample, tau) -> None:
         self._errors(q, qd, ref)  # (6), (11), (13)
+        t0 = time.perf_counter_ns()
         self.approximator.evaluate(self.X, self.f_hat)  # (28)
+        t1 = time.perf_counter_ns()
         self._torque(q, tau)  # (12), (19)
+        t2 = time.perf_counter_ns()
         self.approximator.update(self.xi, self.dt)  # (29)-(30)
+        self.nn_time_ns += t1 - t0 + time.perf_counter_ns() - t2
 
     def summary(self) -> dict:
         return self.approximator.summary()
