@@ -20,6 +20,22 @@ import numpy as np  # noqa: E402
 _MAX_COLS = 7
 
 
+def _decorate(ax, bound, j: int, r: int, rows: int, n: int, label: str) -> None:
+    """Bounds +-b around c (``bound`` = (b, c or None)), labels, title and grid of panel (r, j)."""
+    if bound is not None:
+        b, c = bound
+        c = 0.0 if c is None else c[j]
+        ax.axhline(c + b[j], color="r", ls="--", lw=0.8)
+        ax.axhline(c - b[j], color="r", ls="--", lw=0.8, label="bound")
+    if j == 0:
+        ax.set_ylabel(label)
+    if r == 0 and n > 1:
+        ax.set_title(f"joint {j + 1}", fontsize=9)
+    if r == rows - 1:
+        ax.set_xlabel("t (s)")
+    ax.grid(alpha=0.3)
+
+
 def _panel(rows, t, n, title, path: Path, width_per_col=3.6, height_per_row=2.0):
     cols = min(n, _MAX_COLS)
     fig, axes = plt.subplots(len(rows), cols, figsize=(max(6.0, width_per_col * cols),
@@ -31,18 +47,7 @@ def _panel(rows, t, n, title, path: Path, width_per_col=3.6, height_per_row=2.0)
             for y, style, name in curves:
                 if y is not None:
                     ax.plot(t, y[:, j], style, lw=1.0, label=name)
-            if bound is not None:
-                b, c = bound
-                c = 0.0 if c is None else c[j]
-                ax.axhline(c + b[j], color="r", ls="--", lw=0.8)
-                ax.axhline(c - b[j], color="r", ls="--", lw=0.8, label="bound")
-            if j == 0:
-                ax.set_ylabel(label)
-            if r == 0 and n > 1:
-                ax.set_title(f"joint {j + 1}", fontsize=9)
-            if r == len(rows) - 1:
-                ax.set_xlabel("t (s)")
-            ax.grid(alpha=0.3)
+            _decorate(ax, bound, j, r, len(rows), n, label)
         if any(name for _, _, name in curves) or bound is not None:
             axes[r, 0].legend(fontsize=7, loc="upper right")
     fig.suptitle(title, fontsize=10)
@@ -117,19 +122,9 @@ def overlay(runs: dict[str, dict[str, np.ndarray]], res, out_dir: Path, oracle: 
                 if key == "q":
                     s0 = max(runs.values(), key=lambda s: len(s["t"]))
                     ax.plot(s0["t"], s0["yd"][:, j], "k:", lw=1.0, label="y_d")
-                if bound is not None:
-                    c0 = 0.0 if center is None else center[j]
-                    ax.axhline(c0 + bound[j], color="r", ls="--", lw=0.8)
-                    ax.axhline(c0 - bound[j], color="r", ls="--", lw=0.8, label="bound")
                 if key == "abs_e1":
                     ax.set_yscale("log")
-                if j == 0:
-                    ax.set_ylabel(label)
-                if r == 0 and n > 1:
-                    ax.set_title(f"joint {j + 1}", fontsize=9)
-                if r == len(rows) - 1:
-                    ax.set_xlabel("t (s)")
-                ax.grid(alpha=0.3)
+                _decorate(ax, None if bound is None else (bound, center), j, r, len(rows), n, label)
         axes[0, 0].legend(fontsize=7, loc="upper right")
         f.suptitle(f"{name}: {title}", fontsize=10)
         f.tight_layout()
