@@ -50,6 +50,19 @@ def _claims(m: dict) -> dict[str, bool]:
     }
 
 
+_FIGURES = (("fig1a_errors", "(a) e1, e2, e3 and their barriers"),
+            ("fig1b_states", "(b) q, q', tau and the constraints"),
+            ("fig1c_f_tilde", "(c) f - f_hat"))
+
+
+def _figure_lines(name: str) -> list[str]:
+    """Markdown for the three Fig. 1 panels of scenario ``name`` (written by plots.fig1)."""
+    lines = []
+    for fig, cap in _FIGURES:
+        lines += [f"![{name} {cap}](figures/{name}/{fig}.png)", ""]
+    return lines
+
+
 def _verdict(ok: bool) -> str:
     return "holds" if ok else "**does not hold**"
 
@@ -138,11 +151,7 @@ def main(docs: Path) -> Path:
     for name in results:
         lines.append(f"### `{name}`")
         lines.append("")
-        for fig, cap in (("fig1a_errors", "(a) e1, e2, e3 and their barriers"),
-                         ("fig1b_states", "(b) q, q', tau and the constraints"),
-                         ("fig1c_f_tilde", "(c) f - f_hat")):
-            lines.append(f"![{name} {cap}](figures/{name}/{fig}.png)")
-            lines.append("")
+        lines += _figure_lines(name)
     out = docs / "reproduction.md"
     out.write_text("\n".join(lines))
     return out
@@ -224,9 +233,7 @@ def arms_page(docs: Path) -> Path:
     for name, res, m, m0 in rows:
         lines.append(f"### `{name}`: {res.cfg.scenario.description}")
         lines.append("")
-        for fig in ("fig1a_errors", "fig1b_states", "fig1c_f_tilde"):
-            lines.append(f"![{name} {fig}](figures/{name}/{fig}.png)")
-            lines.append("")
+        lines += _figure_lines(name)
     out = docs / "arms.md"
     out.write_text("\n".join(lines))
     return out
@@ -399,9 +406,7 @@ def robustness_page(docs: Path, runs_dir: Path = Path("runs") / "sweeps") -> Pat
         "## Figures of the stress scenario",
         "",
     ]
-    for fig in ("fig1a_errors", "fig1b_states", "fig1c_f_tilde"):
-        lines.append(f"![paper_one_link_stress {fig}](figures/paper_one_link_stress/{fig}.png)")
-        lines.append("")
+    lines += _figure_lines("paper_one_link_stress")
     out = docs / "robustness.md"
     out.write_text("\n".join(lines))
     return out
