@@ -86,7 +86,7 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for arm, scen, extra in ARMS:
-        path = ROOT / "scenarios" / f"{scen}.toml"
+        path = ROOT / "blf_mujoco" / "scenarios" / f"{scen}.toml"
         res = scenario.resolve(scenario.load(path, extra))
         model = runner.build(res).plant.model
         model_c = model

@@ -31,7 +31,7 @@ def main() -> None:
         tmp = Path(tmp)
         spec = tmp / "throughput.toml"
         spec.write_text(
-            f'[sweep]\nname = "throughput"\nbase = "{ROOT / "scenarios" / "paper_one_link.toml"}"\n'
+            f'[sweep]\nname = "throughput"\nbase = "{ROOT / "blf_mujoco" / "scenarios" / "paper_one_link.toml"}"\n'
             f'mode = "random"\nsamples = {args.runs}\nseed = 1\nplots = false\n'
             "set = ['initial.random=\"feasible\"', 'output.plots=false']\n"
             '[sweep.random]\n"scenario.seed" = {integers = [0, 1000000000]}\n')

@@ -8,8 +8,9 @@
     blf-mujoco list
 
 Exit codes: 0 run ok; 2 invalid input (one line on stderr naming file and key, nothing
-written); 3 a constraint or barrier was breached; 4 the simulation diverged. Runs that end 3 or
-4 still write all their outputs. ``compare`` and ``check`` exit 0 whatever the runs or the
+written); 3 a constraint or barrier was breached; 4 the simulation diverged; 5 MuJoCo rejected
+the commanded torque (non-finite or beyond 1e10 N m). Runs that end 3, 4 or 5 still write all
+their outputs. ``compare`` and ``check`` exit 0 whatever the runs or the
 verdict (2 for invalid input); ``run`` prints check's one-line verdict first (not with --quiet).
 """
 
@@ -79,10 +80,14 @@ def _progress_bar(total: int, label: str):
 
 
 def cmd_run(args) -> int:
-    from blf_mujoco import runner, scenario
+    from blf_mujoco import outputs, runner, scenario
 
     scn = scenario.load(args.scenario, args.set + _video_overrides(args))
     res = scenario.resolve(scn)
+    out = Path(args.out) if args.out else Path("runs") / res.cfg.scenario.name
+    outputs.check_output_path(out, "--out", scn.source, folder=True)  # before anything runs
+    if res.cfg.video.enabled and Path(res.cfg.video.file).is_absolute():
+        outputs.check_output_path(Path(res.cfg.video.file), "--video", scn.source, folder=False)
     setup = runner.build(res)
     if not args.quiet:
         from blf_mujoco import feasibility
@@ -90,18 +95,21 @@ def cmd_run(args) -> int:
         report = feasibility.check(scn)
         if report.applicable:
             print(report.one_line())
-    out = Path(args.out) if args.out else Path("runs") / res.cfg.scenario.name
-    recorder = None
-    if res.cfg.video.enabled:  # set up (backend, encoder) before the run: errors are one line
+    recorders = []
+
+    def observers(folder):
+        if not res.cfg.video.enabled:  # set up (backend, encoder) before the run: errors are one line
+            return ()
         from blf_mujoco import video
 
-        recorder = video.recorder_for(setup, out, log=lambda msg: print(msg, file=sys.stderr))
+        recorders.append(video.recorder_for(setup, folder, log=lambda msg: print(msg, file=sys.stderr)))
+        return tuple(recorders)
+
     bar, update = _progress_bar(res.steps, res.cfg.scenario.name)
     try:
-        result = runner.simulate(setup, update, observers=(recorder,) if recorder else ())
+        result = runner.execute(setup, out, update, observers)
     finally:
         bar.close()
-    runner.write_outputs(result, res, out)
     m = result.metrics
     if not args.quiet:
         print(f"{res.cfg.scenario.name}: {m['status']}"
@@ -110,7 +118,7 @@ def cmd_run(args) -> int:
                 f"({m['realtime_factor']:.1f}x real time), {m['steps']} control steps")
         print(summary_table(m, res.joint_names))
         print(f"output: {out}")
-        if recorder is not None:
+        for recorder in recorders:
             print(f"video: {recorder.describe()}")
     return runner.EXIT_CODES[m["status"]]
 
@@ -190,10 +198,11 @@ def cmd_list(args) -> int:
     print("models:       " + ", ".join(models.model_names()))
     print("controllers:  " + ", ".join(controllers.controller_kinds()))
     print("approximators: " + ", ".join(approximators.approximator_kinds()))
-    root = models.MODELS_DIR.parent / "scenarios"
-    if root.is_dir():
-        print("scenarios:    " + ", ".join(sorted(str(p.relative_to(root.parent)) for p in root.glob("*.toml"))))
-        print("sweeps:       " + ", ".join(sorted(str(p.relative_to(root.parent)) for p in root.glob("sweeps/*.toml"))))
+    from blf_mujoco.scenario import shipped_scenarios
+
+    shipped = shipped_scenarios()
+    print("scenarios:    " + ", ".join(s for s in shipped if not s.startswith("sweeps/")))
+    print("sweeps:       " + ", ".join(s for s in shipped if s.startswith("sweeps/")))
     return 0
 
 
@@ -217,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="blf-mujoco", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run one scenario and write metrics, time series and plots")
-    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("scenario", help="scenario TOML file, or a shipped scenario by name (blf-mujoco list)")
     r.add_argument("--out", help="output folder (default runs/<scenario.name>)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (dotted path; value read as TOML), repeatable")

@@ -35,6 +35,7 @@ well: the metrics then equal those of ``blf-mujoco run`` for the same scenario.
 from __future__ import annotations
 
 import collections
+import copy
 import time
 from pathlib import Path
 
@@ -50,9 +51,10 @@ with warnings.catch_warnings():
     from dm_control.mujoco import wrapper
     from dm_control.rl import control
 
-from blf_mujoco import kernels, runner, scenario
+from blf_mujoco import kernels, loop, runner, scenario
 from blf_mujoco.errors import BarrierBreach
 from blf_mujoco.plant import Plant
+from blf_mujoco.recording import MemorySink
 from blf_mujoco.reference import RefSample
 
 #: Observation keys, in order.
@@ -62,39 +64,22 @@ OBSERVATIONS = ("q", "qd", "yd", "yd_dot", "yd_ddot", "t")
 class ArmPhysics(MjPhysics):
     """dm_control's MuJoCo Physics over a :class:`Plant`'s own model and data.
 
-    Use :meth:`from_plant`. ``set_control`` takes the torque to apply (the task's, after the
-    scenario's actuation delay); ``step`` applies it with the scenario's disturbance through
-    :meth:`Plant.step` (clamped to ctrlrange, the plant's split step), so that the state after
-    each step is that of the runner's loop. Divergence does not raise: the task ends the episode
-    and reports it, as the runner does. The plant-side queries the task needs for scoring
-    (``true_f``, ``diverged``, ``warnings``) are the plant's.
+    Use :meth:`from_plant`. The plant is stepped by the task's control step (the loop's own step,
+    :mod:`blf_mujoco.loop`: the action after the scenario's actuation delay, clamped to ctrlrange,
+    with the scenario's disturbance, the plant's split step), so :meth:`step` does nothing of its
+    own: ``Environment.step`` calls the task's ``before_step``, which runs that control step. The
+    plant-side queries the task needs for scoring (``true_f``, ``diverged``, ``warnings``) are the
+    plant's.
     """
 
     @classmethod
     def from_plant(cls, plant: Plant) -> "ArmPhysics":
         physics = cls(wrapper.MjData(plant.data))
         physics.plant = plant
-        physics._tau = np.zeros(plant.n)
-        physics._disturbance = np.zeros(plant.n)
-        physics._hold = False
         return physics
 
-    def set_control(self, control) -> None:
-        np.copyto(self._tau, control)
-
-    def set_disturbance(self, force: np.ndarray) -> None:
-        """Generalised force (N m) added to the plant over the next step (``[disturbances]``)."""
-        np.copyto(self._disturbance, force)
-
-    def hold(self) -> None:
-        """Make the next :meth:`step` a no-op (the episode is over: the state stays as recorded)."""
-        self._hold = True
-
     def step(self, nstep: int = 1) -> None:
-        if self._hold:
-            self._hold = False
-            return
-        self.plant.step(self._tau, nstep, self._disturbance)
+        """No-op: the task's control step has stepped the plant (class docstring)."""
 
     # Scoring only (the ground truth of the plant): never part of an observation.
     def true_f(self, out: np.ndarray) -> np.ndarray:
@@ -107,35 +92,83 @@ class ArmPhysics(MjPhysics):
         return self.plant.warnings()
 
 
+class ActionControl:
+    """The loop's control phase for an agent: tau_cmd is the action given for this step.
+
+    A controller of this package acting as the policy can be attached before the first step of an
+    episode, so that its signals are recorded (and its barriers scored) as in ``blf-mujoco run``.
+    """
+
+    mode = 0
+
+    def __init__(self, L: np.ndarray):
+        self.L = L
+        self.action = np.zeros(L.shape[1])  # N m, set before each step
+        self.controller = None
+        self.names: tuple[str, ...] = ()
+        self.C = np.zeros((0, L.shape[1]))
+        self.counts = np.zeros(2, dtype=np.int64)
+        self.pending_stop: str | None = None
+        self.stop: str | None = None
+        self.error: BaseException | None = None
+        self.callback = loop.Callback(self._control)
+
+    def attach(self, controller) -> None:
+        self.controller = controller
+        self.names = tuple(controller.signals)
+        self.C = np.zeros((len(self.names), self.L.shape[1]))
+
+    def _control(self, k: int) -> int:
+        try:
+            if self.pending_stop is not None:
+                self.stop, code = self.pending_stop, 1
+            elif not np.isfinite(self.action).all():
+                self.stop, code = "the action is not finite", 1
+            else:
+                self.L[loop.LOOP_SIGNALS.index("tau_cmd")] = self.action
+                code = 0
+            c = self.controller
+            if c is not None:
+                for row, name in zip(self.C, self.names):
+                    row[:] = c.signals[name]
+                a = getattr(c, "approximator", None)
+                self.counts[0] = a.n_active if (a is not None and code == 0) else 0
+                self.counts[1] = a.n_neurons if a is not None else 0
+            return code
+        except BaseException as exc:  # noqa: BLE001 - a C caller cannot take it: kept, re-raised
+            self.error = exc
+            return loop.CALLBACK_ERROR
+
+    def stop_reason(self, code: int) -> str:
+        return str(self.stop)
+
+    def args(self):
+        law, nom, nn = loop._PLACEHOLDER
+        return self.mode, law, nom, nn, self.callback
+
+
 class ScenarioTask(control.Task):
     """The reference, constraints, injections and metrics of one scenario (module docstring).
 
-    What the scenario injects is drawn once, when the environment is built (same seed, same
-    draws as ``blf-mujoco run``), and replayed in every episode: initial state, sensor noise and
+    Each step is the loop's control step (:mod:`blf_mujoco.loop`, the same code as ``blf-mujoco
+    run``) with the action as its control phase. What the scenario injects is the same in every
+    episode (same seed, same draws as ``blf-mujoco run``): initial state, sensor noise and
     quantisation (the observation is what a controller measures), actuation delay, disturbance
     forces and payload events.
     """
 
-    def __init__(self, setup: runner.Setup):
+    def __init__(self, setup):
         self.setup = setup
         self.resolved = res = setup.resolved
-        self.n = n = res.n
+        self.n = res.n
         self.dt = res.control_dt
         self.steps = res.steps
         self.reference = setup.reference
-        self._ref = RefSample(n)
-        self._tau = np.zeros(n)  # N m, commanded (the action)
-        self._tau_applied = np.zeros(n)  # N m, after the actuation delay
-        self._qm, self._qdm = np.zeros(n), np.zeros(n)  # the measured state (the observation)
-        self._f = np.zeros(n)  # rad/s^2, true f (scoring only)
-        self._no_noise = np.zeros(n)
-        self._event_steps = set(setup.payload.steps())
         model = setup.plant.model  # payload events change it during an episode: restored at reset
         self._body_mass = model.body_mass.copy()
         self._body_inertia = model.body_inertia.copy()
-        self._controller = None
-        self._rec: runner.Recorder | None = None
-        self._k = 0
+        self._drop_disturbance = not setup.injection_stream().any_disturbance
+        self._loop: loop.Loop | None = None
         self._result: runner.RunResult | None = None
 
     # ------------------------------------------------------------------ for controller policies
@@ -143,20 +176,15 @@ class ScenarioTask(control.Task):
         """Record (and score) ``controller``'s signals in this episode: call it after the reset,
         before the first step; the controller must compute this episode's actions (see
         :class:`ControllerPolicy`). A reset detaches it."""
-        self._controller = controller
+        if self._loop is None or self._loop.k != 0:
+            raise RuntimeError("attach a controller after the reset, before the first step")
+        self._control.attach(controller)
 
     def report_stop(self, message: str) -> None:
         """The policy cannot act (e.g. a barrier was reached): the reason of the coming stop."""
-        self._pending_stop = message
+        self._control.pending_stop = message
 
     # ------------------------------------------------------------------ dm_control.Task
-    def _measure(self, physics: ArmPhysics) -> None:
-        """q_m, q'_m at the current step, with the scenario's sensor noise and quantisation."""
-        su, k = self.setup, self._k
-        nq, nqd = (su.noise_q[k], su.noise_qd[k]) if k < self.steps else (self._no_noise, self._no_noise)
-        kernels.measure(physics.plant.q, physics.plant.qd, nq, nqd, su.quantum_q, su.quantum_qd,
-                        self._qm, self._qdm)
-
     def initialize_episode(self, physics: ArmPhysics) -> None:
         su = self.setup
         self._physics = physics
@@ -164,74 +192,31 @@ class ScenarioTask(control.Task):
         model.body_mass[:] = self._body_mass
         model.body_inertia[:] = self._body_inertia
         physics.plant.reset(su.q0, su.qd0)
-        su.delay_ring.fill(0.0)
-        self._k = 0
-        self._rec = None
-        self._controller = None  # a controller policy attaches itself anew in each episode
-        self._controller_in_episode = None
-        self._stop_reason = None
-        self._pending_stop = None
-        self._diverged = None
+        self._control = ActionControl(loop.signal_table(self.n))
+        self._loop = loop.Loop(su, self._control, runner.recorder_factory(su, MemorySink(), self._drop_disturbance))
+        self._loop.observe()
         self._result = None
-        self.reference.sample(0.0, self._ref)
-        self._measure(physics)
         self._wall0 = time.perf_counter()
 
-    def _start_recording(self, physics: ArmPhysics) -> None:
-        plant = physics.plant
-        sources = {"q": plant.q, "qd": plant.qd, "yd": self._ref.yd, "yd_dot": self._ref.yd_dot,
-                   "yd_ddot": self._ref.yd_ddot, "tau_cmd": self._tau, "f": self._f,
-                   "q_meas": self._qm, "qd_meas": self._qdm, "tau_applied": self._tau_applied}
-        ctrl = self._controller
-        if ctrl is not None:
-            sources.update(ctrl.signals)
-        self._controller_in_episode = ctrl
-        self._approx = getattr(ctrl, "approximator", None)
-        self._rec = runner.Recorder(self.steps, sources)
-        self._counters = {"n_active": np.zeros(self.steps, dtype=np.int64),
-                          "n_fields": np.zeros(self.steps, dtype=np.int64)}
-
     def before_step(self, action, physics: ArmPhysics) -> None:
-        if self._rec is None:
-            self._start_recording(physics)
-        su, k, t = self.setup, self._k, self._k * self.dt
-        action = np.asarray(action, dtype=float)
-        if action.shape != (self.n,):
-            raise ValueError(f"expected an action of shape ({self.n},), got {action.shape}")
-        np.copyto(self._tau, action)
-        approx = self._approx
-        if not np.isfinite(self._tau).all():
-            self._tau_applied.fill(np.nan)
-            physics.true_f(self._f)
-            self._rec.record(k, t)
-            if approx is not None:
-                self._counters["n_fields"][k] = approx.n_neurons
-            self._stop_reason = f"t = {t:.4f} s: {self._pending_stop or 'the action is not finite'}"
-            physics.hold()
+        lp = self._loop
+        if lp.done:
             return
-        kernels.delay(su.delay_ring, k, self._tau, self._tau_applied)
-        physics.true_f(self._f)
-        self._rec.record(k, t)
-        if approx is not None:
-            self._counters["n_active"][k] = approx.n_active
-            self._counters["n_fields"][k] = approx.n_neurons
-        if k in self._event_steps:
-            su.apply_events(k)
-        physics.set_control(self._tau_applied)
-        physics.set_disturbance(su.disturbance[k])
+        np.copyto(self._control.action, np.asarray(action, dtype=float).reshape(self.n))
+        lp.step_to(lp.k + 1)
 
     def after_step(self, physics: ArmPhysics) -> None:
-        if self._stop_reason is None:
-            self._k += 1
-            self._diverged = physics.diverged()
-            self._measure(physics)
-        self.reference.sample(self._k * self.dt, self._ref)
+        self._loop.observe()
+
+    def _obs_ref(self) -> tuple[np.ndarray, ...]:
+        L, idx = self._loop.L, loop.LOOP_SIGNALS.index
+        return tuple(L[idx(name)] for name in ("q_meas", "qd_meas", "yd", "yd_dot", "yd_ddot"))
 
     def get_observation(self, physics: ArmPhysics) -> collections.OrderedDict:
-        ref = self._ref
-        return collections.OrderedDict(
-            q=self._qm.copy(), qd=self._qdm.copy(), yd=ref.yd.copy(), yd_dot=ref.yd_dot.copy(),
-            yd_ddot=ref.yd_ddot.copy(), t=np.array(self._k * self.dt))
+        q, qd, yd, yd_dot, yd_ddot = self._obs_ref()
+        t = (self._loop.k - (1 if self._loop.code else 0)) * self.dt
+        return collections.OrderedDict(q=q.copy(), qd=qd.copy(), yd=yd.copy(), yd_dot=yd_dot.copy(),
+                                       yd_ddot=yd_ddot.copy(), t=np.array(t))
 
     def observation_spec(self, physics: ArmPhysics) -> collections.OrderedDict:
         vec = lambda name: specs.Array((self.n,), np.float64, name=name)  # noqa: E731
@@ -244,26 +229,27 @@ class ScenarioTask(control.Task):
         return specs.BoundedArray((self.n,), np.float64, -tau_d, tau_d, name="tau")
 
     def get_reward(self, physics: ArmPhysics) -> float:
-        e1 = physics.plant.q - self._ref.yd
+        e1 = physics.plant.q - self._obs_ref()[2]
         return -float(e1 @ e1)
 
     def get_termination(self, physics: ArmPhysics) -> float | None:
-        if self._stop_reason is not None or self._diverged:
-            self._finish(physics)
+        lp = self._loop
+        if lp.code != 0 or (lp.k >= self.steps and physics.plant.diverged()):
+            self._finish()
             return 0.0
-        if self._k >= self.steps:
-            self._finish(physics)
+        if lp.k >= self.steps:
+            self._finish()
             return 1.0
         return None
 
     # ------------------------------------------------------------------ results
-    def _finish(self, physics: ArmPhysics) -> None:
-        self._result = self._score(physics)
+    def _finish(self) -> None:
+        if self._result is None:
+            self._loop.finish()
+            self._result = self._score(self._loop)
 
-    def _score(self, physics: ArmPhysics) -> runner.RunResult:
-        diverged = self._diverged or physics.diverged()
-        result = runner.finish(self.setup, self._rec, self._counters, self._stop_reason, diverged,
-                               time.perf_counter() - self._wall0, self._controller_in_episode)
+    def _score(self, lp: loop.Loop) -> runner.RunResult:
+        result = runner.finish(self.setup, lp, time.perf_counter() - self._wall0, self._control.controller)
         result.metrics["engine"] = "dm_control"
         return result
 
@@ -271,9 +257,12 @@ class ScenarioTask(control.Task):
         """Series and metrics (:func:`runner.finish`) of the last episode, or so far of this one."""
         if self._result is not None:
             return self._result
-        if self._rec is None:
+        if self._loop is None or self._loop.recorder is None:
             raise RuntimeError("no step of an episode has been taken yet")
-        return self._score(self._physics)
+        snapshot = copy.copy(self._loop)  # score a copy: the episode goes on
+        snapshot.recorder = copy.deepcopy(self._loop.recorder)
+        snapshot.finish()
+        return self._score(snapshot)
 
 
 def build_environment(scn, overrides: list[str] | None = None) -> control.Environment:
@@ -289,7 +278,7 @@ def build_environment(scn, overrides: list[str] | None = None) -> control.Enviro
     setup = runner.build(scenario.resolve(scn))
     physics = ArmPhysics.from_plant(setup.plant)
     task = ScenarioTask(setup)
-    return control.Environment(physics, task, n_sub_steps=setup.resolved.cfg.sim.control_decimation)
+    return control.Environment(physics, task, n_sub_steps=1)
 
 
 class ControllerPolicy:
@@ -324,9 +313,7 @@ class ControllerPolicy:
             # again only if this episode does not start there.
             fresh = runner.build(self.task.resolved)
             self.controller = fresh.controller
-            qm0, qdm0 = np.zeros_like(q), np.zeros_like(qd)
-            kernels.measure(fresh.q0, fresh.qd0, fresh.noise_q[0], fresh.noise_qd[0], fresh.quantum_q,
-                            fresh.quantum_qd, qm0, qdm0)
+            qm0, qdm0 = fresh.measured_initial()
             if not (np.array_equal(q, qm0) and np.array_equal(qd, qdm0) and float(obs["t"]) == 0.0):
                 self.controller.reset(q.copy(), qd.copy(), self._ref)
             self.task.attach(self.controller)

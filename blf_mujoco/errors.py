@@ -2,19 +2,43 @@
 
 from __future__ import annotations
 
+#: Characters that would break a one-line message: C0/C1 controls, DEL and the line separators that
+#: ``str.splitlines`` splits on.
+_BREAKS = {0x7F, 0x85, 0x2028, 0x2029}
+
+
+def printable(text: str) -> str:
+    """``text`` as one printable line: control characters and line breaks escaped as in ``repr``,
+    and the lone surrogates that undecodable command-line bytes arrive as (``surrogateescape``)
+    shown as the bytes they stand for (``\\xff``). Idempotent; any stream can write the result."""
+    out = []
+    for ch in text:
+        o = ord(ch)
+        if 0xDC80 <= o <= 0xDCFF:
+            out.append(f"\\x{o - 0xDC00:02x}")
+        elif 0xD800 <= o <= 0xDFFF:
+            out.append(f"\\u{o:04x}")
+        elif o < 0x20 or 0x80 <= o < 0xA0 or o in _BREAKS:
+            out.append(repr(ch)[1:-1])
+        else:
+            out.append(ch)
+    return "".join(out)
+
 
 class ScenarioError(Exception):
     """A scenario (file or ``--set`` override) is invalid.
 
     The message always names the source (file) and the dotted key, e.g.
-    ``scenarios/x.toml: controller.k1: must be > 0 (got -1.0)``.
+    ``scenarios/x.toml: controller.k1: must be > 0 (got -1.0)``, and is always one printable line
+    (:func:`printable`), whatever bytes the file or the command line held.
     """
 
     def __init__(self, source: str, key: str, message: str):
         self.source = source
         self.key = key
         self.message = message
-        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
+        text = f"{source}: {key}: {message}" if key else f"{source}: {message}"
+        super().__init__(printable(text))
 
 
 class BarrierBreach(Exception):

@@ -204,7 +204,7 @@ def _table(r: Reading) -> list[str]:
 # ---------------------------------------------------------------------------------- the maths
 def _reference_bounds(res: scenario.Resolved, setup) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """A (about q_center), Y, Y2 = bounds of abs(y_d - q_c), abs(y_d'), abs(y_d'') over all t."""
-    ref = res.cfg.reference
+    ref = res.reference
     qc = res.q_center
     if ref.kind == "sinusoid":
         a, w, off = (np.asarray(x, dtype=float) for x in (ref.amplitude, ref.omega, ref.offset))

@@ -14,6 +14,7 @@ solver and is likewise not in f: both are what the controller must reject, not l
 
 from __future__ import annotations
 
+import copy
 from typing import Annotated, Literal
 
 import mujoco
@@ -201,48 +202,121 @@ class PayloadEvents:
         return [s for s, _ in self.events]
 
 
-# ------------------------------------------------------------------------------- disturbances
-def disturbance_series(dists: list, n: int, dt: float, steps: int, rng: np.random.Generator) -> np.ndarray:
-    """(steps, n) generalised forces (N m) held over each control period, the sum of every term."""
-    out = np.zeros((steps, n))
-    t = np.arange(steps) * dt
-    for i, d in enumerate(dists):
-        key = f"disturbances[{i}]"
-        amp = np.broadcast_to(np.asarray(d.amplitude, float), (n,))
+# ------------------------------------------------------------------------------- block streams
+def _advanced(rng: np.random.Generator, normals: int) -> np.random.Generator:
+    """A copy of ``rng`` advanced past ``normals`` standard normal draws (drawn and discarded in
+    bounded chunks: time O(normals), memory O(1))."""
+    g = copy.deepcopy(rng)
+    left = int(normals)
+    while left > 0:
+        take = min(left, 1 << 18)
+        g.standard_normal(take)
+        left -= take
+    return g
+
+
+class _Term:
+    """One ``[[disturbances]]`` entry, evaluated on any block of control steps."""
+
+    def __init__(self, d, key: str, n: int, dt: float, steps: int):
+        self.kind = d.kind
+        self.amp = np.broadcast_to(np.asarray(d.amplitude, float), (n,)).copy()  # N m
         if np.ndim(d.amplitude) and len(d.amplitude) != n:
             raise ConfigValueError(f"{key}.amplitude", f"expected {n} values or a scalar")
-        mask = np.zeros(n, bool)
+        self.mask = np.zeros(n, bool)
         if d.joints is None:
-            mask[:] = True
+            self.mask[:] = True
         else:
             bad = [j for j in d.joints if not 0 <= j < n]
             if bad:
                 raise ConfigValueError(f"{key}.joints", f"joint indices must be in 0..{n - 1}, got {bad}")
-            mask[d.joints] = True
-        t_off = np.inf if d.t_off is None else d.t_off
-        if t_off <= d.t_on:
+            self.mask[d.joints] = True
+        self.t_on = d.t_on  # s
+        self.t_off = np.inf if d.t_off is None else d.t_off  # s
+        if self.t_off <= self.t_on:
             raise ConfigValueError(f"{key}.t_off", "must be after t_on")
-        on = (t >= d.t_on) & (t < t_off)
+        if d.kind == "impulse":
+            self.t_off = min(self.t_off, d.t_on + d.duration)
+        self.hold = 1
         if d.kind == "white":
-            hold = 1 if d.bandwidth is None else max(1, int(round(1.0 / (2 * d.bandwidth * dt))))
-            raw = rng.standard_normal((-(-steps // hold), n))
-            sig = np.repeat(raw, hold, axis=0)[:steps] * amp
-        elif d.kind == "step":
-            sig = np.ones((steps, n)) * amp
-        elif d.kind == "impulse":
-            on = (t >= d.t_on) & (t < min(t_off, d.t_on + d.duration))
-            sig = np.ones((steps, n)) * amp
+            self.hold = 1 if d.bandwidth is None else max(1, int(round(1.0 / (2 * d.bandwidth * dt))))
+        self.rows = -(-steps // self.hold)  # white: held samples over the horizon
+        self.frequency = getattr(d, "frequency", 0.0)  # Hz
+        self.phase = np.broadcast_to(np.asarray(getattr(d, "phase", 0.0), float), (n,)).copy()  # rad
+        self.rng: np.random.Generator | None = None  # white: positioned at this term's first draw
+        self._drawn = 0  # white: held samples drawn so far
+        self._last = np.zeros(n)  # white: the last one
+
+    def add_to(self, k0: int, t: np.ndarray, out: np.ndarray) -> None:
+        """out += this term at the steps k0 .. k0 + len(t) - 1 (t = k dt)."""
+        rows = len(t)
+        on = (t >= self.t_on) & (t < self.t_off)
+        if self.kind == "white":
+            r0, r1 = k0 // self.hold, (k0 + rows - 1) // self.hold
+            fresh = self.rng.standard_normal((r1 + 1 - self._drawn, len(self.amp)))
+            if r0 < self._drawn:  # the block starts inside the last held sample of the previous one
+                held, first = np.concatenate([self._last[None, :], fresh]), self._drawn - 1
+            else:
+                held, first = fresh, self._drawn
+            self._drawn = r1 + 1
+            self._last = held[-1].copy()
+            idx = (k0 + np.arange(rows)) // self.hold - first
+            sig = held[idx] * self.amp
+        elif self.kind in ("step", "impulse"):
+            sig = np.ones((rows, len(self.amp))) * self.amp
         else:
-            phase = np.broadcast_to(np.asarray(d.phase, float), (n,))
-            sig = amp * np.sin(2 * np.pi * d.frequency * t[:, None] + phase)
-        out += sig * on[:, None] * mask[None, :]
+            sig = self.amp * np.sin(2 * np.pi * self.frequency * t[:, None] + self.phase)
+        out += sig * on[:, None] * self.mask[None, :]
+
+
+class InjectionStream:
+    """The disturbance forces and sensor noise of a run, generated block by block.
+
+    Each block holds the control steps k0 .. k0 + B - 1: ``dist`` (N m, added to the plant as
+    ``qfrc_applied``, the sum of every ``[[disturbances]]`` term), ``noise_q`` (rad) and
+    ``noise_qd`` (rad/s). The values are those of one draw over the whole horizon, in a fixed
+    order (the white terms in list order from the disturbance stream; all q noise, then all q'
+    noise, from the sensor stream), produced one block at a time: memory is one block whatever
+    the horizon, and results do not depend on the block size. Blocks must be asked for in
+    increasing order of k0 (the loop does so).
+    """
+
+    def __init__(self, dists: list, sensor: SensorCfg, n: int, dt: float, steps: int,
+                 rng_dist: np.random.Generator, rng_sensor: np.random.Generator):
+        self.n, self.dt, self.steps = n, dt, steps
+        self.terms = [_Term(d, f"disturbances[{i}]", n, dt, steps) for i, d in enumerate(dists)]
+        drawn = 0
+        for term in self.terms:
+            if term.kind == "white":
+                term.rng = _advanced(rng_dist, drawn)
+                drawn += term.rows * n
+        self.sq = np.broadcast_to(np.asarray(sensor.q_noise, float), (n,)).copy()  # rad
+        self.sqd = np.broadcast_to(np.asarray(sensor.qd_noise, float), (n,)).copy()  # rad/s
+        self._rng_q = _advanced(rng_sensor, 0) if self.sq.any() else None
+        self._rng_qd = _advanced(rng_sensor, steps * n if self.sq.any() else 0) if self.sqd.any() else None
+        self.any_disturbance = bool(self.terms) and any(bool(t.amp.any() and t.mask.any()) for t in self.terms)
+
+    def fill(self, k0: int, rows: int, dist: np.ndarray, noise_q: np.ndarray, noise_qd: np.ndarray) -> None:
+        """Rows 0 .. rows - 1 of the (B, n) blocks for the steps k0 .. k0 + rows - 1."""
+        t = (k0 + np.arange(rows)) * self.dt
+        d = dist[:rows]
+        d.fill(0.0)
+        for term in self.terms:
+            term.add_to(k0, t, d)
+        if self._rng_q is not None:
+            np.multiply(self._rng_q.standard_normal((rows, self.n)), self.sq, out=noise_q[:rows])
+        else:
+            noise_q[:rows] = 0.0
+        if self._rng_qd is not None:
+            np.multiply(self._rng_qd.standard_normal((rows, self.n)), self.sqd, out=noise_qd[:rows])
+        else:
+            noise_qd[:rows] = 0.0
+
+
+def disturbance_series(dists: list, n: int, dt: float, steps: int, rng: np.random.Generator) -> np.ndarray:
+    """(steps, n) disturbance forces (N m) of ``dists`` over a whole horizon, for inspection and
+    tests (the loop reads them block by block from :class:`InjectionStream`; same values)."""
+    stream = InjectionStream(dists, SensorCfg(), n, dt, steps, rng, np.random.default_rng(0))
+    out, scratch = np.zeros((steps, n)), np.zeros((steps, n))
+    stream.fill(0, steps, out, scratch, scratch)
     return out
-
-
-def sensor_noise(cfg: SensorCfg, n: int, steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, n) noise on q (rad) and q' (rad/s), zeros where the standard deviation is 0."""
-    sq = np.broadcast_to(np.asarray(cfg.q_noise, float), (n,))
-    sqd = np.broadcast_to(np.asarray(cfg.qd_noise, float), (n,))
-    nq = rng.standard_normal((steps, n)) * sq if sq.any() else np.zeros((steps, n))
-    nqd = rng.standard_normal((steps, n)) * sqd if sqd.any() else np.zeros((steps, n))
-    return nq, nqd

@@ -1,9 +1,9 @@
 """Compiled kernels (numba) shared by the Python and the compiled closed loop.
 
-Every piece of per-step arithmetic of the BLF controller, the locally weighted NN and the
-reference lives here once. The Python objects (:class:`~blf_mujoco.controllers.blf.BLFController`,
+Every piece of per-step arithmetic of the BLF controller, the locally weighted NN, the reference
+and the plant step lives here once. The Python objects (:class:`~blf_mujoco.controllers.blf.BLFController`,
 :class:`~blf_mujoco.approximators.lwnn.LocallyWeightedNN`, :class:`~blf_mujoco.reference.Sinusoid`)
-call these kernels one by one; the compiled loop of :mod:`blf_mujoco.fast` calls the very same
+call these kernels one by one; the compiled loop of :mod:`blf_mujoco.loop` calls the very same
 kernels inside one compiled function, so both engines compute identical numbers.
 
 MuJoCo is reached from compiled code through its C API: the shared library that the ``mujoco``
@@ -77,6 +77,13 @@ def sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
         yd[i] = offset[i] + amp[i] * s
         yd_dot[i] = amp[i] * omega[i] * c
         yd_ddot[i] = -amp[i] * omega[i] * omega[i] * s
+
+
+@njit(cache=True)
+def sinusoid_block(k0, dt, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
+    """:func:`sinusoid` at t = (k0 + i) dt into row i of the (B, n) blocks."""
+    for i in range(yd.shape[0]):
+        sinusoid((k0 + i) * dt, amp, omega, phase, offset, yd[i], yd_dot[i], yd_ddot[i])
 
 
 # ------------------------------------------------------------------------------------ BLF law
@@ -301,8 +308,3 @@ def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance):
     for _ in range(substeps - 1):
         mj_step(m, d)
     mj_step1(m, d)
-
-
-def warmup() -> None:
-    """Compile the kernels once (a few seconds on first use in a process)."""
-    from blf_mujoco import fast  # noqa: F401

@@ -22,7 +22,7 @@ from pydantic import Field
 
 from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, StrictModel
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 _INTEGRATORS = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from blf_mujoco import plots, runner, scenario
-from blf_mujoco.models import MODELS_DIR
+from blf_mujoco.scenario import SCENARIOS_DIR
 
 SCENARIOS = ["paper_one_link", "paper_one_link_corrected"]
 
@@ -27,7 +27,7 @@ F_NEAR_ZERO_REL = 0.10
 
 
 def _one(name: str, figdir: Path) -> dict:
-    scn = scenario.load(MODELS_DIR.parent / "scenarios" / f"{name}.toml")
+    scn = scenario.load(SCENARIOS_DIR / f"{name}.toml")
     res, result = runner.run_scenario(scn, None)
     figdir.mkdir(parents=True, exist_ok=True)
     plots.fig1(result.series, res, figdir)
@@ -173,7 +173,7 @@ def arms_page(docs: Path) -> Path:
     docs = Path(docs)
     rows = []
     for name in ARM_SCENARIOS:
-        path = MODELS_DIR.parent / "scenarios" / f"{name}.toml"
+        path = SCENARIOS_DIR / f"{name}.toml"
         if not path.is_file():
             continue
         res, r = runner.run_scenario(scenario.load(path), None)
@@ -345,7 +345,7 @@ def robustness_page(docs: Path, runs_dir: Path = Path("runs") / "sweeps") -> Pat
     from blf_mujoco import sweep
 
     docs = Path(docs)
-    scen = MODELS_DIR.parent / "scenarios"
+    scen = SCENARIOS_DIR
     rows = []
     for label, ov in INJECTIONS:
         _, r = runner.run_scenario(scenario.load(scen / "paper_one_link_corrected.toml", ov), None)

@@ -1,4 +1,4 @@
-"""Scenarios: TOML files in ``scenarios/``, loaded and validated strictly.
+"""Scenarios: TOML files (the shipped ones in the package's ``scenarios/``), loaded and validated strictly.
 
 Loading runs in two phases, both before anything is built or written:
 
@@ -17,6 +17,8 @@ Every key is documented in ``docs/scenarios.md``.
 from __future__ import annotations
 
 import math
+import re
+import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,18 +28,48 @@ import numpy as np
 from pydantic import Field
 
 from blf_mujoco import controllers, models
-from blf_mujoco.errors import ConfigValueError, ScenarioError
+from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
 from blf_mujoco.injection import Disturbance, PlantCfg, SensorCfg
+from blf_mujoco.reference import get_reference, reference_kinds
 from blf_mujoco.schema import (
     NonNegativeFloat,
     PerJoint,
     PositiveFloat,
     PosPerJoint,
+    SafeName,
     StrictModel,
+    TOO_DEEP,
     broadcast_per_joint,
     register_kind_tags,
     validate_table,
 )
+
+
+#: The shipped scenarios (package data): ``blf-mujoco run NAME`` finds ``NAME.toml`` here.
+SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the shipped scenarios (``sweeps/NAME`` for the shipped sweep files)."""
+    names = [p.stem for p in SCENARIOS_DIR.glob("*.toml")]
+    names += [f"sweeps/{p.stem}" for p in SCENARIOS_DIR.glob("sweeps/*.toml")]
+    return sorted(names)
+
+
+def locate(name_or_path: str | Path) -> Path:
+    """A scenario argument as a file: an existing path as given, else a shipped scenario by name
+    (``paper_one_link`` or ``paper_one_link.toml``). A missing one is returned unchanged, so that
+    reading it reports the path the user gave."""
+    path = Path(name_or_path)
+    if path.exists():
+        return path
+    text = str(name_or_path)
+    bare = text.removeprefix("sweeps/")
+    if bare and "/" not in bare and "\\" not in bare and bare not in (".", ".."):
+        shipped = SCENARIOS_DIR / (text if text.endswith(".toml") else f"{text}.toml")
+        if shipped.is_file():
+            return shipped
+    return path
 
 
 #: Most control periods one run may record (each is a row of every time-series column).
@@ -45,7 +77,7 @@ MAX_STEPS = 20_000_000
 
 
 class MetaCfg(StrictModel):
-    name: str
+    name: SafeName  # names the output folder runs/<name>: letters, digits, . _ -, at most 128
     description: str = ""
     seed: int = Field(default=0, ge=0)  # seeds the run's numpy.random.Generator
 
@@ -80,23 +112,6 @@ class ConstraintsCfg(StrictModel):
     q_center: PerJoint = 0.0  # rad, centre of the position box (0 in the paper)
 
 
-class SinusoidRefCfg(StrictModel):
-    kind: Literal["sinusoid"]
-    amplitude: PerJoint  # rad
-    omega: PerJoint  # rad/s
-    phase: PerJoint = 0.0  # rad
-    offset: PerJoint = 0.0  # rad
-
-
-class SetpointRefCfg(StrictModel):
-    kind: Literal["setpoint"]
-    value: PerJoint  # rad
-
-
-ReferenceCfg = Annotated[SinusoidRefCfg | SetpointRefCfg, Field(discriminator="kind")]
-register_kind_tags("sinusoid", "setpoint")
-
-
 class NominalCfg(StrictModel):
     mass_scale: PositiveFloat = 1.0  # the controller's model: every body's mass and inertia x this
 
@@ -107,6 +122,9 @@ class MetricsCfg(StrictModel):
 
 class OutputCfg(StrictModel):
     plots: bool = True  # write the Fig. 1 panels
+    #: control periods between recorded rows of the time series (1: every period). The metrics
+    #: are accumulated over every period whatever this is; the breach or last row is always kept.
+    record_every: int = Field(default=1, ge=1)
 
 
 class VideoCfg(StrictModel):
@@ -129,7 +147,7 @@ class ScenarioCfg(StrictModel):
     sim: SimCfg
     initial: InitialCfg = InitialCfg()
     constraints: ConstraintsCfg
-    reference: ReferenceCfg
+    reference: dict[str, Any]  # validated by its kind's parameter model (blf_mujoco/reference.py)
     nominal: NominalCfg = NominalCfg()
     plant: PlantCfg = PlantCfg()  # model error on the plant side (blf_mujoco/injection.py)
     disturbances: list[Disturbance] = Field(default_factory=list)  # [[disturbances]]: torque disturbances
@@ -151,6 +169,7 @@ class Scenario:
     cfg: ScenarioCfg
     controller: StrictModel
     model_params: StrictModel
+    reference: StrictModel  # the [reference] table, validated by its kind's parameter model
 
     def error(self, key: str, message: str) -> ScenarioError:
         return ScenarioError(self.source, key, message)
@@ -159,23 +178,121 @@ class Scenario:
         d = self.cfg.model_dump(mode="python")
         d["controller"] = self.controller.model_dump(mode="python")
         d["model"]["params"] = self.model_params.model_dump(mode="python")
+        d["reference"] = self.reference.model_dump(mode="python")
         return d
 
 
 # --------------------------------------------------------------------------------------- loading
+#: Largest scenario or sweep file that is read (bytes); scenario files are a few kB.
+MAX_FILE_BYTES = 4 * 2**20
+
+
+
+def _int_too_long(key: str) -> str:
+    return (f"integer too long (more than {sys.get_int_max_str_digits()} digits; integers must satisfy "
+            f"abs(n) <= 2**63 - 1)")
+
+
+def _is_int_limit(exc: ValueError) -> bool:
+    """tomllib's int() hit the interpreter's limit on digits (sys.get_int_max_str_digits)."""
+    return not isinstance(exc, tomllib.TOMLDecodeError) and "integer string conversion" in str(exc)
+
+
+def _huge_int_key(text: str) -> str:
+    """The dotted key of the first integer of ``text`` too long for ``int()``: each run of too many
+    digits is replaced by a short out-of-range integer until the text parses, then
+    the key holding that integer is named (the file is never converted whole). "" if not found."""
+    limit = sys.get_int_max_str_digits()
+    for _ in range(100):
+        m = re.search(r"[0-9][0-9_]{%d,}" % limit, text)
+        if m is None:
+            return ""
+        text = text[:m.start()] + "99999999999999999999" + text[m.end():]
+        try:
+            table = tomllib.loads(text)
+        except (ValueError, RecursionError):
+            continue
+        stack: list[tuple[Any, str]] = [(table, "")]
+        while stack:
+            v, k = stack.pop()
+            if isinstance(v, dict):
+                stack.extend(reversed([(x, f"{k}.{n}" if k else n) for n, x in v.items()]))
+            elif isinstance(v, list):
+                stack.extend(reversed([(x, f"{k}[{i}]") for i, x in enumerate(v)]))
+            elif isinstance(v, int) and v == 99999999999999999999:
+                return k
+        return ""
+    return ""
+
+
+def parse_toml(text: str, source: str) -> dict:
+    """Parse TOML text; every failure is one :class:`ScenarioError` naming ``source`` (and the key of
+    an integer too long to convert)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"invalid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per level of nested arrays and inline tables
+        raise ScenarioError(source, "", TOO_DEEP) from None
+    except ValueError as exc:
+        if not _is_int_limit(exc):
+            raise ScenarioError(source, "", f"invalid TOML: {exc}") from None
+        key = _huge_int_key(text)
+        raise ScenarioError(source, key, _int_too_long(key)) from None
+
+
+def read_toml(path: str | Path, source: str) -> dict:
+    """Read and parse a TOML file (a scenario or a sweep file) strictly: a file that cannot be read,
+    is larger than :data:`MAX_FILE_BYTES`, is not UTF-8 (e.g. binary), is not TOML or nests too
+    deeply is one :class:`ScenarioError` naming ``source``. The values are not checked here
+    (:func:`blf_mujoco.schema.validate_table` does that, with the keys)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(source, "", f"larger than {MAX_FILE_BYTES // 2**20} MiB: not a scenario "
+                                        f"or sweep file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ScenarioError(source, "", f"not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}): "
+                                        f"a TOML file must be UTF-8; is it a binary file?") from None
+    return parse_toml(text, source)
+
+
 def parse_override(text: str) -> tuple[str, Any]:
-    """``dotted.key=value`` -> (key, value); the value is read as TOML, else taken as a string."""
+    """``dotted.key=value`` -> (key, value); the value is read as TOML, else taken as a string.
+
+    Raises ValueError for a malformed override, and :class:`ConfigValueError` (a ValueError) naming
+    the key for a value that is TOML but cannot be used (an integer too long, too deep a nesting).
+    """
     if "=" not in text:
-        raise ValueError(f"--set {text!r}: expected dotted.key=value")
+        raise ValueError(f"--set '{_show(text)}': expected dotted.key=value")
     key, raw = text.split("=", 1)
     key = key.strip()
-    if not key or any(not p for p in key.split(".")):
-        raise ValueError(f"--set {text!r}: empty key")
+    if not key or any(not p.strip() for p in key.split(".")):
+        raise ValueError(f"--set '{_show(text)}': empty key")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()
+    except RecursionError:
+        raise ConfigValueError(key, TOO_DEEP) from None
+    except ValueError as exc:
+        if not _is_int_limit(exc):
+            raise
+        raise ConfigValueError(key, _int_too_long(key)) from None
     return key, value
+
+
+def _show(override: str, limit: int = 100) -> str:
+    """An override as shown in messages and in the ``source`` of a scenario: printable, one line,
+    long values cut."""
+    text = printable(override)
+    return text if len(text) <= limit else f"{text[:limit - 30]}...({len(override)} characters)"
 
 
 def apply_overrides(table: dict, overrides: list[tuple[str, Any]], source: str) -> None:
@@ -192,27 +309,21 @@ def apply_overrides(table: dict, overrides: list[tuple[str, Any]], source: str) 
 
 
 def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    """Read, override and validate a scenario file (phase 1)."""
-    path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(source, "", f"cannot read: {exc.strerror}") from None
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "", f"invalid TOML: {exc}") from None
+    """Read, override and validate a scenario file, or a shipped scenario by name (phase 1)."""
+    path = locate(path)
+    source = printable(str(path))  # written into outputs (``# resolved from ...``): one clean line
+    table = read_toml(path, source)
     parsed = []
+    with_set = f"{source} (with --set {' '.join(_show(o) for o in overrides)})" if overrides else source
     for o in overrides or []:
         try:
             parsed.append(parse_override(o))
+        except ConfigValueError as exc:
+            raise ScenarioError(with_set, exc.key, exc.message) from None
         except ValueError as exc:
             raise ScenarioError(source, "", str(exc)) from None
-    if parsed:
-        source = f"{source} (with --set {' '.join(overrides)})"
-    apply_overrides(table, parsed, source)
-    return from_dict(table, source)
+    apply_overrides(table, parsed, with_set)
+    return from_dict(table, with_set)
 
 
 def from_dict(table: dict, source: str) -> Scenario:
@@ -228,6 +339,11 @@ def from_dict(table: dict, source: str) -> Scenario:
                                    f"{', '.join(models.model_names())}")
         model_params = validate_table(models.get_model(cfg.model.name).params, cfg.model.params,
                                       "model.params")
+        ref_kind = cfg.reference.get("kind")
+        if ref_kind not in reference_kinds():
+            raise ConfigValueError("reference.kind", f"unknown reference {ref_kind!r}; known: "
+                                   f"{', '.join(reference_kinds())}")
+        ref = validate_table(get_reference(ref_kind).params, cfg.reference, "reference")
         approx = getattr(ctrl, "approximator", None)
         if isinstance(approx, dict):  # a nested registry table: check it now, not at build time
             from blf_mujoco.approximators import approximator_kinds, get_approximator
@@ -239,17 +355,21 @@ def from_dict(table: dict, source: str) -> Scenario:
         steps = cfg.sim.t_end / (cfg.sim.timestep * cfg.sim.control_decimation)
         if steps < 1:
             raise ConfigValueError("sim.t_end", "shorter than one control period")
-        if steps > MAX_STEPS:
+        if steps > MAX_STEPS * cfg.output.record_every:
             raise ConfigValueError("sim.timestep", f"sim.t_end / (timestep x control_decimation) = "
-                                   f"{steps:.3g} control periods; at most {MAX_STEPS:.0e} are recorded "
-                                   f"(shorten the run or use a longer step)")
+                                   f"{steps:.3g} control periods, recorded every {cfg.output.record_every}: "
+                                   f"at most {MAX_STEPS:.0e} rows are recorded (raise output.record_every, "
+                                   f"shorten the run or use a longer step)")
+        if cfg.sensor.actuation_delay > min(steps, MAX_STEPS):  # its ring buffer has delay + 1 rows
+            raise ConfigValueError("sensor.actuation_delay", f"{cfg.sensor.actuation_delay} control periods: "
+                                   f"longer than the run ({math.floor(steps)} periods)")
         if cfg.metrics.settle_time >= cfg.sim.t_end:
             raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
         if not cfg.video.file.lower().endswith(".mp4"):
             raise ConfigValueError("video.file", f"must end in .mp4 (H.264 in MP4), got {cfg.video.file!r}")
     except ConfigValueError as exc:
         raise ScenarioError(source, exc.key, exc.message) from None
-    return Scenario(source, cfg, ctrl, model_params)
+    return Scenario(source, cfg, ctrl, model_params, ref)
 
 
 # ------------------------------------------------------------------------------------- resolving
@@ -263,6 +383,7 @@ class Resolved:
     cfg: ScenarioCfg  # per-joint fields broadcast to lists of length n
     controller: StrictModel  # likewise
     model_params: StrictModel
+    reference: StrictModel  # likewise
     q0: np.ndarray
     qd0: np.ndarray
     b1: np.ndarray
@@ -282,6 +403,7 @@ class Resolved:
         d = self.cfg.model_dump(mode="python")
         d["controller"] = self.controller.model_dump(mode="python")
         d["model"]["params"] = self.model_params.model_dump(mode="python")
+        d["reference"] = self.reference.model_dump(mode="python")
         return d
 
     def build_spec(self):
@@ -297,6 +419,7 @@ def resolve(scn: Scenario) -> Resolved:
         n = len(joint_names)
         cfg = broadcast_per_joint(scn.cfg, n, "")
         ctrl = broadcast_per_joint(scn.controller, n, "controller")
+        ref = broadcast_per_joint(scn.reference, n, "reference")
     except ConfigValueError as exc:
         raise scn.error(exc.key, exc.message) from None
     except ValueError as exc:
@@ -313,7 +436,7 @@ def resolve(scn: Scenario) -> Resolved:
             what = "constraints.b1" if key == "initial.q" else "constraints.b2"
             raise scn.error(key, f"joint {i}: {x[i]:.6g} {unit} is outside the constraint box "
                                  f"({what} = {bound[i]:.6g})")
-    return Resolved(scn, n, joint_names, cfg, ctrl, scn.model_params, q0, qd0, b1, b2, arr(c.tau_d), qc)
+    return Resolved(scn, n, joint_names, cfg, ctrl, scn.model_params, ref, q0, qd0, b1, b2, arr(c.tau_d), qc)
 
 
 # ------------------------------------------------------------------------------------ TOML output

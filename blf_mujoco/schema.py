@@ -4,19 +4,162 @@ Every table of a scenario is a :class:`StrictModel`: unknown keys are errors, ty
 (an int is accepted where a float is expected, nothing else is coerced). A per-joint value is a
 scalar (broadcast to every joint) or a list of exactly n numbers; fields of that kind carry the
 :data:`PER_JOINT` marker and are broadcast by :func:`broadcast_per_joint` once n is known.
+
+Limits that hold for every value of every table (scenario, controller, approximator, reference,
+model parameters, injections, sweep files), checked by :func:`check_values` before the schema and
+again on every field of a :class:`StrictModel`:
+
+* numbers are finite and ``abs(x) <= 1e12`` (:data:`MAX_ABS_FLOAT`), and a number that is not 0
+  has ``abs(x) >= 1e-12`` (:data:`MIN_ABS_FLOAT`): no quantity of a scenario (seconds, radians,
+  N m, gains, kg) is meaningful beyond that, larger ones overflow the closed loop and the plots,
+  and tinier ones overflow when divided by (a period 2 pi / omega);
+* integers satisfy ``abs(n) <= 2**63 - 1`` (:data:`MAX_ABS_INT`, a 64-bit integer);
+* strings are valid UTF-8 (no lone surrogates, which is how undecodable bytes of a command line
+  arrive) and hold no control characters other than tab and newline;
+* arrays and tables nest at most :data:`MAX_NESTING` levels deep;
+* no dates or times (no key takes one).
+
+Names that become file or folder names are :data:`SafeName`: 1 to 128 letters, digits, ``.``,
+``_`` or ``-``, the first a letter or digit (:data:`SAFE_NAME_PATTERN`).
 """
 
 from __future__ import annotations
 
+import datetime
+import math
+import re
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
 
 from blf_mujoco.errors import ConfigValueError
+
+#: Largest magnitude of any number of a scenario (see the module docstring).
+MAX_ABS_FLOAT = 1e12
+#: Smallest magnitude of a number that is not 0.
+MIN_ABS_FLOAT = 1e-12
+#: Largest magnitude of any integer (int64).
+MAX_ABS_INT = 2**63 - 1
+#: Deepest nesting of arrays and tables below the table being validated.
+MAX_NESTING = 32
+#: A name that is used as a file or folder name (``scenario.name``, ``sweep.name``).
+SAFE_NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}"
+_LIMIT = f"{MAX_ABS_FLOAT:.0e}".replace("e+", "e")  # "1e12"
+_TINY = f"{MIN_ABS_FLOAT:.0e}"  # "1e-12"
+_SAFE_NAME = re.compile(SAFE_NAME_PATTERN)
+_BAD_CHARS = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
+
+
+def _short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to about ``limit`` characters (and safe for huge integers)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        text = repr(value)
+    except ValueError:  # e.g. an int too long for str() inside a container
+        return f"a {type(value).__name__}"
+    return text if len(text) <= limit else f"{text[:limit - 20]}... ({len(text)} characters)"
+
+
+def is_safe_name(name: str) -> bool:
+    """True if ``name`` is a :data:`SafeName`."""
+    return isinstance(name, str) and _SAFE_NAME.fullmatch(name) is not None
+
+
+def check_safe_name(name: str) -> str:
+    if not is_safe_name(name):
+        raise ValueError(f"must be a safe file name: 1 to 128 letters, digits, '.', '_' or '-', the "
+                         f"first a letter or digit (got {_short_repr(name)})")
+    return name
+
+
+#: A str field that is used as a file or folder name: ``name: SafeName``.
+SafeName = Annotated[str, AfterValidator(check_safe_name)]
+
+
+def _value_problem(v: Any) -> str | None:
+    """Why a scalar breaks the limits of the module docstring, or None."""
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, float):
+        if not math.isfinite(v) or abs(v) > MAX_ABS_FLOAT:
+            return f"{v!r} is out of range: numbers must be finite with abs(x) <= {_LIMIT}"
+        if v != 0 and abs(v) < MIN_ABS_FLOAT:
+            return f"{v!r} is out of range: a number that is not 0 must have abs(x) >= {_TINY}"
+        return None
+    if isinstance(v, int):
+        if abs(v) > MAX_ABS_INT:
+            return (f"integer out of range: abs(n) <= 2**63 - 1 (got {_short_repr(v)})")
+        return None
+    if isinstance(v, str):
+        try:
+            v.encode("utf-8")
+        except UnicodeEncodeError as exc:
+            bad = exc.object[exc.start]
+            byte = f"byte 0x{ord(bad) - 0xDC00:02x}" if 0xDC80 <= ord(bad) <= 0xDCFF else f"U+{ord(bad):04X}"
+            return (f"is not valid UTF-8 text ({byte} at position {exc.start}; a command-line value "
+                    f"must be UTF-8)")
+        m = _BAD_CHARS.search(v)
+        if m:
+            return (f"contains the control character {m.group()!r} at position {m.start()} "
+                    f"(only tab and newline are allowed)")
+        return None
+    if isinstance(v, (datetime.date, datetime.time)):  # datetime is a date
+        return f"dates and times are not accepted (got {v!r})"
+    return None
+
+
+def _walk(value: Any, key: str, depth: int, too_deep: str) -> tuple[str, str] | None:
+    """The first (key, problem) in ``value``, depth first; keys as in error messages."""
+    stack = [(value, key, depth)]
+    while stack:
+        v, k, d = stack.pop()
+        if isinstance(v, StrictModel):  # validated by its own fields
+            continue
+        if isinstance(v, dict):
+            if d >= MAX_NESTING:
+                return k, too_deep
+            items = []
+            for name, x in v.items():
+                sub = f"{k}.{name}" if k else str(name)
+                if isinstance(name, str) and (problem := _value_problem(name)):
+                    return sub, f"the key {problem}"
+                items.append((x, sub, d + 1))
+            stack.extend(reversed(items))
+        elif isinstance(v, (list, tuple)):
+            if d >= MAX_NESTING:
+                return k, too_deep
+            stack.extend(reversed([(x, f"{k}[{i}]", d + 1) for i, x in enumerate(v)]))
+        elif problem := _value_problem(v):
+            return k, problem
+    return None
+
+
+#: The message for too deep a nesting (also of the TOML parser, which recurses once per level).
+TOO_DEEP = f"arrays and tables nest too deeply (at most {MAX_NESTING} levels)"
+
+
+def check_values(value: Any, key: str = "") -> None:
+    """Raise :class:`ConfigValueError` naming the first value of a raw (TOML) ``value`` that breaks
+    the limits of the module docstring: numbers, integers, strings, nesting, dates."""
+    found = _walk(value, key, 0, TOO_DEEP)
+    if found:
+        raise ConfigValueError(*found)
 
 
 class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, validate_default=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _within_limits(cls, value: Any) -> Any:
+        """Every field, of every subclass: the limits of the module docstring (a value converted by
+        the schema, e.g. a big int in a float field, is checked here)."""
+        found = _walk(value, "", 0, TOO_DEEP)
+        if found:
+            sub, problem = found
+            raise ValueError(f"{problem} (at {sub})" if sub else problem)
+        return value
 
 
 class _PerJointMarker:
@@ -90,12 +233,12 @@ def _format_pydantic_errors(errors: list[dict], prefix: str) -> tuple[str, str]:
         return key, "unknown key"
     if kind == "missing":
         return key, "missing required key"
-    got = err.get("input")
+    got = _short_repr(err.get("input"))
     if kind == "value_error":  # our own validators: their message says it all
         return key, err["msg"].removeprefix("Value error, ")
     if not telling and len({e["type"] for e in same}) > 1:
-        return key, f"expected a number or a list of numbers, one per joint (got {got!r})"
-    return key, f"{err['msg'].rstrip('.')} (got {got!r})"
+        return key, f"expected a number or a list of numbers, one per joint (got {got})"
+    return key, f"{err['msg'].rstrip('.')} (got {got})"
 
 
 def validate_table(model_cls: type[StrictModel], table: Any, prefix: str) -> StrictModel:
@@ -104,8 +247,11 @@ def validate_table(model_cls: type[StrictModel], table: Any, prefix: str) -> Str
 
     if not isinstance(table, dict):
         raise ConfigValueError(prefix, f"expected a table, got {type(table).__name__}")
+    check_values(table, prefix)
     try:
         return model_cls.model_validate(table)
     except ValidationError as exc:
         key, msg = _format_pydantic_errors(exc.errors(), prefix)
         raise ConfigValueError(key, msg) from None
+    except RecursionError:  # check_values bounds the nesting: this is a safety net
+        raise ConfigValueError(prefix, TOO_DEEP) from None

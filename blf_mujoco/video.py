@@ -1,6 +1,6 @@
 """Offscreen video of a run: OpenGL backend selection, the decorated scene, the side panel, MP4.
 
-A :class:`VideoRecorder` is a runner :class:`~blf_mujoco.runner.Observer`: every ``every``
+A :class:`VideoRecorder` is a loop :class:`~blf_mujoco.recording.Observer`: every ``every``
 control periods it renders the arm with :class:`mujoco.Renderer`, headless, adds what the run is
 about, and encodes the frame into an H.264 MP4. With the video off nothing here is imported or
 called, so the control loop does no extra work.
@@ -49,7 +49,9 @@ import numpy as np
 
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.reference import RefSample
-from blf_mujoco.runner import Observer, Setup, build_reference
+from blf_mujoco.build import Setup
+from blf_mujoco.recording import Observer
+from blf_mujoco.reference import build_reference
 
 #: Offscreen backends tried in order when MUJOCO_GL is not set.
 BACKENDS = ("egl", "osmesa")
@@ -588,7 +590,7 @@ class VideoRecorder(Observer):
         except BaseException:
             self.frames.close()
             raise
-        self.reference = build_reference(res.cfg.reference)
+        self.reference = build_reference(res.reference, res.n)
         self._ref = RefSample(res.n)
         self._e1 = np.zeros(res.n)
         self._closed = False
@@ -607,6 +609,13 @@ class VideoRecorder(Observer):
             self.writer.close()
         finally:
             self.frames.close()
+
+    def moved(self, staging: Path, final: Path) -> None:
+        """The run folder was committed: a video written into its staging folder is now in ``final``."""
+        try:
+            self.path = final / self.path.relative_to(staging)
+        except ValueError:
+            pass
 
     def describe(self) -> str:
         if self.writer.frames == 0:

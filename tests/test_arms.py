@@ -104,7 +104,7 @@ ARM_SCENARIOS = ["panda_sine", "xarm7_sine", "ur5_sine", "serial_arm4_sine", "pa
 
 @pytest.mark.parametrize("name", ARM_SCENARIOS)
 def test_arm_keeps_every_constraint_and_learns(root, name):
-    scn = scenario.load(root / "scenarios" / f"{name}.toml")
+    scn = scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml")
     res, r = runner.run_scenario(scn, None)
     m = r.metrics
     assert m["status"] == "ok", m["stop_reason"]
@@ -119,7 +119,7 @@ def test_arm_keeps_every_constraint_and_learns(root, name):
 
 @pytest.mark.parametrize("name", ["panda_sine", "ur5_sine"])
 def test_the_nn_beats_the_no_nn_ablation_on_real_arms(root, name):
-    path = root / "scenarios" / f"{name}.toml"
+    path = root / "blf_mujoco" / "scenarios" / f"{name}.toml"
     _, with_nn = runner.run_scenario(scenario.load(path), None)
     _, no_nn = runner.run_scenario(scenario.load(path, ['controller.approximator={kind="none"}']), None)
     if no_nn.metrics["status"] == "ok":

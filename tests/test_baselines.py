@@ -57,7 +57,7 @@ def test_gravity_leaves_the_factorisation_of_update_alone():
 
 
 def _build(table_ctrl, name="paper_one_link_corrected", root=None, overrides=()):
-    path = root / "scenarios" / f"{name}.toml"
+    path = root / "blf_mujoco" / "scenarios" / f"{name}.toml"
     scn = scenario.load(path, [f"controller={table_ctrl}", *overrides])
     return runner.build(scenario.resolve(scn))
 

@@ -15,7 +15,7 @@ from blf_mujoco.scenario import to_toml
 
 @pytest.fixture
 def paper(root):
-    return root / "scenarios" / "paper_one_link.toml"
+    return root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"
 
 
 def _variant(tmp_path, paper, edit):
@@ -48,7 +48,7 @@ CASES = [
     ("missing key", lambda t: t["controller"].pop("k3"), "controller.k3", "missing"),
     ("unknown controller", lambda t: t["controller"].update(kind="lqr"), "controller.kind", "unknown controller"),
     ("unknown model", lambda t: t.update(model={"name": "two_headed"}), "model.name", "unknown model"),
-    ("unknown reference kind", lambda t: t["reference"].update(kind="chirp"), "reference", "kind"),
+    ("unknown reference kind", lambda t: t["reference"].update(kind="chirp"), "reference.kind", "unknown reference"),
     ("bad integrator", lambda t: t["sim"].update(integrator="RK4"), "sim.integrator", "Euler"),
     ("q(0) outside the box", lambda t: t["initial"].update(q=1.2), "initial.q", "outside the constraint box"),
     ("q'(0) outside the box", lambda t: t["initial"].update(qd=-1.5), "initial.qd", "outside the constraint box"),
@@ -135,7 +135,7 @@ def test_non_finite_huge_and_unused_values_are_errors(paper, override, key):
 
 
 def test_tracking_metrics_use_the_true_state_not_the_measured_one(root):
-    scn = scenario.load(root / "scenarios" / "paper_one_link_corrected.toml",
+    scn = scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link_corrected.toml",
                         ["sim.t_end=6", "sensor.q_noise=0.01", "metrics.settle_time=3"])
     res, r = runner.run_scenario(scn, None)
     s, m = r.series, r.metrics

@@ -103,7 +103,7 @@ def test_cli_video_writes_an_mp4_that_decodes_and_leaves_the_run_unchanged(backe
 
     path = tmp_path / "clip.mp4"
     args = ["--set", "sim.t_end=0.5", "--set", "metrics.settle_time=0.1"]
-    scn = str(root / "scenarios" / "paper_one_link.toml")
+    scn = str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml")
     rc = cli.main(["run", scn, "--out", str(tmp_path / "run"), "--quiet", "--video", str(path),
                    "--fps", "10", "--size", "320x240"] + args)
     assert rc == 0 and path.stat().st_size > 0
@@ -131,7 +131,7 @@ def test_cli_video_writes_an_mp4_that_decodes_and_leaves_the_run_unchanged(backe
 def test_bad_video_options_are_one_line_and_write_nothing(root, tmp_path, capsys, flags, key):
     out = tmp_path / "run"
     flags = [f if not f.startswith("clip.") else str(tmp_path / f) for f in flags]
-    rc = cli.main(["run", str(root / "scenarios" / "paper_one_link.toml"), "--out", str(out), "--quiet"] + flags)
+    rc = cli.main(["run", str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"), "--out", str(out), "--quiet"] + flags)
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and f": {key}: " in err, err
     assert not out.exists() and not any(tmp_path.glob("clip.*"))
@@ -146,7 +146,7 @@ def test_no_backend_is_a_one_line_error_before_the_run(root, tmp_path, monkeypat
         raise ImportError("libOSMesa.so.8: cannot open shared object file")
 
     monkeypatch.setattr(video, "_context_class", no_osmesa)
-    res = scenario.resolve(scenario.load(root / "scenarios" / "paper_one_link.toml", ["video.enabled=true"]))
+    res = scenario.resolve(scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", ["video.enabled=true"]))
     setup = runner.build(res)
     with pytest.raises(ScenarioError) as err:
         video.recorder_for(setup, tmp_path / "run")

@@ -127,6 +127,15 @@ class LocallyWeightedNN(Approximator):
         kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
                             dt * self.eta, self.c_theta)
 
+    def compiled_view(self, dt: float):
+        """The :class:`blf_mujoco.loop.NNView` of this network (its arrays, shared, not copied)."""
+        from blf_mujoco.loop import NNView
+
+        return NNView(kind=1, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
+                      theta=self.theta_buf, nf=self.nf, mu2_new=self.mu**2, allocate=self.allocate,
+                      w_gen=self.w_gen, xn=self.xn, active=self.active, wbar=self.wbar, phi=self.phi,
+                      dt_eta=dt * self.eta, c_theta=self.c_theta)
+
     @property
     def n_neurons(self) -> int:
         return int(self.nf[0])

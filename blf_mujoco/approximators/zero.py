@@ -23,6 +23,12 @@ class Zero(Approximator):
     def update(self, xi: np.ndarray, dt: float) -> None:
         pass
 
+    def compiled_view(self, dt: float):
+        """f_hat = 0 in the compiled loop."""
+        from blf_mujoco.loop import no_nn
+
+        return no_nn(self.n_out)
+
     @property
     def n_neurons(self) -> int:
         return 0

@@ -48,14 +48,31 @@ class Controller(ABC):
     """One small interface: :meth:`reset` once, then :meth:`compute` once per control period.
 
     ``signals`` maps names to length-n arrays that :meth:`compute` overwrites in place each call;
-    the runner records them after every call (their values must be those used for the torque of
-    that call). ``barriers`` maps signal names to the widths that must hold strictly
-    (|signal_i| < width_i), for the metrics.
+    the loop reads them through this mapping after every call (their values must be those used
+    for the torque of that call). An attribute that holds one of these arrays cannot be rebound
+    (``self.e1 = ...`` raises: write into it, ``self.e1[:] = ...``), so a controller cannot
+    silently record stale arrays. ``barriers`` maps signal names to the widths that must hold
+    strictly (|signal_i| < width_i), for the metrics.
     """
 
     n: int
     signals: dict[str, np.ndarray]
     barriers: dict[str, np.ndarray]
+
+    def __setattr__(self, name: str, value) -> None:
+        current = self.__dict__.get(name)
+        if isinstance(current, np.ndarray) and current is not value:
+            signals = self.__dict__.get("signals") or {}
+            if any(current is s for s in signals.values()):
+                raise AttributeError(
+                    f"{type(self).__name__}.{name} is a recorded signal: write into it "
+                    f"(self.{name}[:] = ...) instead of rebinding it, or the recorded values would be stale")
+        object.__setattr__(self, name, value)
+
+    def compiled_form(self):
+        """The compiled law for :mod:`blf_mujoco.loop` (a tuple its compiled control phase takes),
+        or None: the loop then calls :meth:`compute` back from compiled code."""
+        return None
 
     @abstractmethod
     def reset(self, q: np.ndarray, qd: np.ndarray, ref: RefSample) -> None:

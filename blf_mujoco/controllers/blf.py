@@ -54,6 +54,9 @@ from blf_mujoco.schema import PositiveFloat, PosPerJoint, StrictModel
 class BLFController(Controller):
     """The BLF law for n joints; per-step arithmetic in :mod:`blf_mujoco.kernels`."""
 
+    #: Recorded signals, in the order of the rows of ``signal_table``.
+    SIGNALS = ("e1", "e2", "e3", "alpha1", "xi", "tau_r", "f_hat", "minv_e3")
+
     def __init__(self, n, dt, nominal, approximator, lambda1, lambda2, lambda3, k1, k2, k3, e3_init="zero"):
         self.n = n
         self.dt = float(dt)  # s
@@ -69,20 +72,20 @@ class BLFController(Controller):
         self.decay = float(np.exp(-self.lambda3 * self.dt))  # exact decay of e3 over one period
         self.k3dt = self.k3 * self.dt
         z = lambda: np.zeros(n)  # noqa: E731
-        # Signals, overwritten in place each step.
-        self.e1, self.alpha1, self.e2, self.alpha1_dot = z(), z(), z(), z()
-        self.xi, self.s, self.f_hat, self.tau_r = z(), z(), z(), z()
-        self.e3 = z()  # e3 used for the torque of the current step
-        self.minv_e3 = z()  # M^-1 e3 (rad/s^2), part of the effective estimate (NOTES obs. 2)
+        # Signals, overwritten in place each step: the rows of one table (the compiled loop
+        # records the table as it is).
+        self.signal_table = np.zeros((len(self.SIGNALS), n))
+        for name, row in zip(self.SIGNALS, self.signal_table):
+            object.__setattr__(self, name, row)
+        # e3: the e3 used for the torque of the current step; minv_e3 = M^-1 e3 (rad/s^2), part of
+        # the effective estimate (docs/errata.md#o2).
+        self.alpha1_dot, self.s = z(), z()
         self.e3_state = z()  # e3 for the next step
         self.X = np.zeros(2 * n)
         self.v, self.u = z(), z()
         self._tau0 = z()
         self.nn_time_ns = 0  # time spent in the approximator (Python engine), for its share of a step
-        self.signals = {
-            "e1": self.e1, "e2": self.e2, "e3": self.e3, "alpha1": self.alpha1, "xi": self.xi,
-            "tau_r": self.tau_r, "f_hat": self.f_hat, "minv_e3": self.minv_e3,
-        }
+        self.signals = dict(zip(self.SIGNALS, self.signal_table))
         self.barriers = {"e1": self.k1, "e2": self.k2, "e3": self.k3}
 
     # ------------------------------------------------------------------ helpers
@@ -132,6 +135,24 @@ class BLFController(Controller):
 
     def summary(self) -> dict:
         return self.approximator.summary()
+
+    def compiled_form(self):
+        """(BLFLaw, NominalView, NNView, signal table) for the compiled loop, or None where the
+        approximator has no compiled form (:meth:`compiled_view`)."""
+        from blf_mujoco import loop
+
+        view = getattr(self.approximator, "compiled_view", None)
+        nn = view(self.dt) if view is not None else None
+        if nn is None:
+            return None
+        nm = self.nominal
+        law = loop.BLFLaw(lambda1=self.lambda1, k1=self.k1, k2=self.k2, k3=self.k3, lambda2=self.lambda2,
+                          decay=self.decay, k3dt=self.k3dt, e1=self.e1, alpha1=self.alpha1, e2=self.e2,
+                          alpha1_dot=self.alpha1_dot, xi=self.xi, s=self.s, X=self.X, v=self.v,
+                          tau_r=self.tau_r, e3_state=self.e3_state, e3=self.e3, minv_e3=self.minv_e3,
+                          u=self.u, f_hat=self.f_hat)
+        nom = loop.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
+        return law, nom, nn, self.signal_table
 
 
 def breach_from_code(code: int, c: BLFController) -> BarrierBreach:

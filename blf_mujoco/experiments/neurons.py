@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from blf_mujoco import models, runner, scenario  # noqa: E402
 from blf_mujoco.approximators.layouts import grid_centers  # noqa: E402
-from blf_mujoco.models import MODELS_DIR  # noqa: E402
+from blf_mujoco.scenario import SCENARIOS_DIR  # noqa: E402
 from blf_mujoco.plant import NominalModel  # noqa: E402
 
 SCENARIOS = ["paper_one_link_corrected", "two_link_sine"]
@@ -103,7 +103,7 @@ def nrmse(f: np.ndarray, f_hat: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------- part 1
 def _load(name: str):
-    return scenario.resolve(scenario.load(MODELS_DIR.parent / "scenarios" / f"{name}.toml"))
+    return scenario.resolve(scenario.load(SCENARIOS_DIR / f"{name}.toml"))
 
 
 def sample_f(res, S: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,148 @@
+"""Building a run: compile the plant and the nominal model, draw what is random, build the
+reference and the controller, and reset them at t = 0 (:func:`build` -> :class:`Setup`).
+
+This is the one place that turns a resolved scenario into live objects; every driver (the runner,
+compare, sweeps, the environments, the feasibility check) builds through it.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from blf_mujoco import controllers, injection, kernels, models
+from blf_mujoco.constraints import BoxConstraint
+from blf_mujoco.controllers import Controller, ControllerContext
+from blf_mujoco.errors import BarrierBreach, ConfigValueError
+from blf_mujoco.plant import NominalModel, Plant
+from blf_mujoco.reference import Reference, RefSample, build_reference
+from blf_mujoco.scenario import Resolved
+
+
+@dataclass
+class Setup:
+    """Everything one run needs, built and reset at t = 0."""
+
+    resolved: Resolved
+    plant: Plant
+    nominal: NominalModel
+    reference: Reference
+    controller: Controller
+    rng: np.random.Generator
+    constraints: list[BoxConstraint]
+    # What is injected (blf_mujoco/injection.py), drawn before the run:
+    q0: np.ndarray  # rad, the initial state used (drawn when initial.random is set)
+    qd0: np.ndarray  # rad/s
+    streams: tuple  # the disturbance and sensor generators at t = 0 (copied by injection_stream)
+    quantum_q: np.ndarray  # (n,) rad, 0: no quantisation
+    quantum_qd: np.ndarray  # (n,) rad/s
+    delay_ring: np.ndarray  # (actuation_delay + 1, n) N m
+    payload: injection.PayloadEvents
+    plant_params: dict  # the plant parameters of this run (after [plant.random] draws)
+    oracle: NominalModel | None = None
+
+    def injection_stream(self) -> injection.InjectionStream:
+        """Disturbances and sensor noise from t = 0, block by block (a fresh one per call: the
+        same values every time)."""
+        res = self.resolved
+        rng_dist, rng_sensor = (copy.deepcopy(g) for g in self.streams)
+        return injection.InjectionStream(res.cfg.disturbances, res.cfg.sensor, res.n, res.control_dt,
+                                         res.steps, rng_dist, rng_sensor)
+
+    def measured_initial(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q_m, q'_m) at t = 0: what the controller measured for its reset."""
+        n = self.resolved.n
+        blocks = [np.zeros((1, n)) for _ in range(3)]
+        self.injection_stream().fill(0, 1, *blocks)
+        qm, qdm = np.zeros(n), np.zeros(n)
+        kernels.measure(self.q0, self.qd0, blocks[1][0], blocks[2][0], self.quantum_q, self.quantum_qd, qm, qdm)
+        return qm, qdm
+
+    def apply_events(self, k: int) -> None:
+        """Model changes scheduled at control period k (payload picked up or dropped)."""
+        models_ = [self.plant.model] + ([self.oracle.model] if self.oracle is not None else [])
+        self.payload.apply(k, models_)
+
+
+#: Streams spawned from the run's generator, one per use, so that e.g. adding a disturbance does
+#: not change the initial state drawn for the same seed.
+_STREAMS = ("initial", "plant", "disturbances", "sensor", "controller")
+
+
+def build(res: Resolved) -> Setup:
+    """Compile plant and nominal model, draw what is random, build reference and controller, reset
+    them at t = 0.
+
+    Raises :class:`~blf_mujoco.errors.ScenarioError` for conditions only visible here (a
+    controller's parameters against the model, initial errors outside the barriers).
+    """
+    scn, cfg = res.scenario, res.cfg
+    n, K, dt = res.n, res.steps, res.control_dt
+    rng = np.random.default_rng(cfg.scenario.seed)
+    streams = dict(zip(_STREAMS, rng.spawn(len(_STREAMS))))
+    try:
+        drawn = injection.draw_plant(cfg.plant, n, streams["plant"])
+
+        def plant_model():
+            spec = res.build_spec()
+            injection.apply_plant_error(spec, cfg.plant, drawn)
+            return models.compile_plant(spec, res.tau_d, cfg.sim.timestep, cfg.sim.integrator)
+
+        plant = Plant(plant_model())
+        nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
+        reference = build_reference(res.reference, n)
+        centry = controllers.get_controller(res.controller.kind)
+        # Only an oracle controller gets the plant's exact model, compiled from the same spec.
+        oracle = NominalModel(plant_model()) if centry.oracle else None
+        ctx = ControllerContext(n=n, dt=dt, nominal=nominal, reference=reference,
+                                q_center=res.q_center, b1=res.b1, b2=res.b2, tau_d=res.tau_d,
+                                rng=streams["controller"], oracle=oracle)
+        saved = (copy.deepcopy(streams["disturbances"]), copy.deepcopy(streams["sensor"]))
+        first = injection.InjectionStream(cfg.disturbances, cfg.sensor, n, dt, K, *saved)  # validates
+        controller = centry.build(res.controller, ctx)
+    except ConfigValueError as exc:
+        raise scn.error(exc.key, exc.message) from None
+    sensor = cfg.sensor
+    quantum_q = np.broadcast_to(np.asarray(sensor.q_quantum, float), (n,)).copy()
+    quantum_qd = np.broadcast_to(np.asarray(sensor.qd_quantum, float), (n,)).copy()
+    ref = reference.sample(0.0, RefSample(n))
+    qm, qdm = np.zeros(n), np.zeros(n)
+    noise_q, noise_qd, dist0 = np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n))
+    first.fill(0, 1, dist0, noise_q, noise_qd)  # what the controller measures at t = 0
+    init = cfg.initial
+    tries = 0
+    while True:
+        if init.random == "none":
+            q0, qd0 = res.q0, res.qd0
+        else:
+            u = streams["initial"].uniform(-1.0, 1.0, size=(2, n)) * init.random_fraction
+            q0, qd0 = res.q_center + u[0] * res.b1, u[1] * res.b2
+        plant.reset(q0, qd0)
+        kernels.measure(plant.q, plant.qd, noise_q[0], noise_qd[0], quantum_q, quantum_qd, qm, qdm)
+        try:
+            controller.reset(qm, qdm, ref)
+            break
+        except ConfigValueError as exc:
+            raise scn.error(exc.key, exc.message) from None
+        except BarrierBreach as b:
+            tries += 1
+            if init.random != "feasible":
+                raise scn.error("initial", f"the initial error {b.signal}(0)[{b.joint}] = {b.value:.4g} "
+                                f"is outside its barrier {b.bound:.4g} (from initial.q/qd, the reference "
+                                f"at t=0 and controller gains)") from None
+            if tries >= 10_000:
+                raise scn.error("initial.random", "no initial state inside the barriers in 10000 draws "
+                                "from the box: widen the barriers or lower random_fraction") from None
+    constraints = [
+        BoxConstraint("q", res.b1, res.q_center),
+        BoxConstraint("qd", res.b2),
+        BoxConstraint("tau_cmd", res.tau_d),
+    ] + [BoxConstraint(name, width, strict=True) for name, width in controller.barriers.items()]
+    payload = injection.PayloadEvents(cfg.plant.payload, drawn["payload_mass"], dt, K)
+    return Setup(res, plant, nominal, reference, controller, rng, constraints,
+                 q0=np.array(q0, float), qd0=np.array(qd0, float), streams=saved,
+                 quantum_q=quantum_q, quantum_qd=quantum_qd,
+                 delay_ring=np.zeros((sensor.actuation_delay + 1, n)), payload=payload,
+                 plant_params=drawn, oracle=oracle)

@@ -1,0 +1,298 @@
+"""The CLI's exit codes over a corpus of bad inputs, and a property test of the loader and ``--set``.
+
+Exit codes (blf_mujoco/cli.py): 0 ok, 2 invalid input (one line ``error: ...`` on stderr naming the
+file and the key, nothing written, no traceback), 3 a constraint or barrier was breached, 4 the
+simulation diverged. The bad inputs are small files in ``tests/corpus/`` (each says what it breaks
+in its first line) and ``--set`` overrides; the big ones (deep nesting) are generated here.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import pytest
+
+from blf_mujoco import cli, scenario
+from blf_mujoco.errors import ScenarioError, printable
+
+CORPUS = Path(__file__).resolve().parent / "corpus"
+PAPER = scenario.locate("paper_one_link")  # the shipped file: error lines name this path
+SHORT_RUN = ["--set", "sim.t_end=0.05", "--set", "metrics.settle_time=0.01"]
+
+
+def _deep_arrays(tmp: Path) -> Path:
+    p = tmp / "deep-arrays.toml"
+    p.write_text("[scenario]\nname = \"deep\"\n[extra]\nv = " + "[" * 600 + "]" * 600 + "\n")
+    return p
+
+
+def _deep_tables(tmp: Path) -> Path:
+    p = tmp / "deep-inline-tables.toml"
+    p.write_text("[scenario]\nname = \"deep\"\n[extra]\nv = " + "{a = " * 600 + "1" + "}" * 600 + "\n")
+    return p
+
+
+def _deep_but_parseable(tmp: Path) -> Path:  # tomllib copes with 200 levels: the schema must not
+    p = tmp / "deep-200.toml"
+    text = PAPER.read_text().replace("[controller.approximator]",
+                                     "[controller.approximator]\ncenters = " + "[" * 200 + "]" * 200)
+    p.write_text(text)
+    return p
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    argv: tuple[str | bytes, ...]  # "{file}" is the case's file, "{out}" a folder that must stay absent
+    code: int
+    file: Path | Callable[[Path], Path] = PAPER  # the file the error line must name
+    key: str = ""  # the dotted key the error line must name (as "<file...>: <key>: ")
+    texts: tuple[str, ...] = ()  # further text the error line must hold
+    subprocess: bool = False  # run ``python -m blf_mujoco`` (argv given as bytes reach it undecoded)
+    marks: tuple = ()
+
+
+_OUTPUT_ARGS = {"run": ("--quiet", "--out", "{out}"),
+                "compare": ("--quiet", "--controllers", "pd", "--out", "{out}"),
+                "check": ("--json", "{out}/check.json"),
+                "sweep": ("--quiet", "--workers", "1", "--out", "{out}")}
+
+
+def _file(file, key: str, *texts: str, commands=("run", "compare", "check"), marks=()) -> list[Case]:
+    """One case per command for a bad scenario (or sweep) file."""
+    stem = file.stem if isinstance(file, Path) else file.__name__.strip("_")
+    return [Case(f"{c}-{stem}", (c, "{file}", *_OUTPUT_ARGS[c]), 2, file, key, texts, marks=marks)
+            for c in commands]
+
+
+def _set(case_id: str, override: str | bytes, key: str, *texts: str, command="run", sub=False) -> Case:
+    """A bad ``--set`` on paper_one_link."""
+    return Case(f"set-{case_id}", (command, str(PAPER), "--set", override, *_OUTPUT_ARGS[command]), 2,
+                PAPER, key, texts, subprocess=sub)
+
+
+# sweep.load reads its file with its own code: these pass once it uses scenario.read_toml.
+_SWEEP_XFAIL = (pytest.mark.xfail(reason="sweep.load does not use scenario.read_toml yet", strict=False),)
+
+INVALID: list[Case] = [
+    # the file itself: not text, not TOML, too deep for the parser
+    *_file(CORPUS / "not-utf8.toml", "", "not UTF-8", "line 4"),
+    *_file(CORPUS / "binary.toml", "", "not UTF-8"),
+    *_file(CORPUS / "invalid-toml.toml", "", "invalid TOML"),
+    *_file(CORPUS / "no-such-file.toml", "", "cannot read"),
+    *_file(_deep_arrays, "", "nest too deeply"),
+    *_file(_deep_tables, "", "nest too deeply"),
+    *_file(CORPUS / "not-utf8.toml", "", "not UTF-8", commands=("sweep",), marks=_SWEEP_XFAIL),
+    *_file(CORPUS / "binary.toml", "", "not UTF-8", commands=("sweep",), marks=_SWEEP_XFAIL),
+    *_file(_deep_arrays, "", "nest too deeply", commands=("sweep",), marks=_SWEEP_XFAIL),
+    # one bad key
+    *_file(_deep_but_parseable, "controller.approximator.centers", "nest too deeply"),
+    *_file(CORPUS / "huge-int.toml", "scenario.seed", "too long"),
+    *_file(CORPUS / "big-int.toml", "scenario.seed", "2**63"),
+    *_file(CORPUS / "unknown-key.toml", "controller.k4", "unknown key"),
+    *_file(CORPUS / "wrong-shape.toml", "controller.k1", "one per joint"),
+    *_file(CORPUS / "wrong-type.toml", "constraints.b1"),
+    *_file(CORPUS / "missing-key.toml", "constraints.b2", "missing"),
+    *_file(CORPUS / "negative-gain.toml", "controller.lambda2", "greater than 0"),
+    *_file(CORPUS / "bad-name.toml", "scenario.name", "safe file name"),
+    *_file(CORPUS / "absolute-name.toml", "scenario.name", "safe file name"),
+    *_file(CORPUS / "empty-name.toml", "scenario.name", "safe file name"),
+    *_file(CORPUS / "tau-d-1e308.toml", "constraints.tau_d", "1e12"),
+    *_file(CORPUS / "inf.toml", "sim.t_end", "finite"),
+    *_file(CORPUS / "control-char.toml", "scenario.description", "control character"),
+    *_file(CORPUS / "date.toml", "scenario.seed", "dates"),
+    # --set
+    _set("huge-int", "scenario.seed=" + "9" * 5000, "scenario.seed", "too long"),
+    _set("huge-int-in-list", "controller.k1=[" + "7" * 5000 + "]", "controller.k1", "too long"),
+    _set("huge-int-check", "scenario.seed=" + "9" * 5000, "scenario.seed", command="check"),
+    _set("big-int-as-float", "constraints.tau_d=9000000000000000000", "constraints.tau_d", "1e12"),
+    _set("tau_d-1e308", "constraints.tau_d=1e308", "constraints.tau_d", "1e12"),
+    _set("tau_d-1e308-compare", "constraints.tau_d=1e308", "constraints.tau_d", command="compare"),
+    _set("per-joint-1e300", "controller.k1=[1e300]", "controller.k1[0]", "1e12"),
+    _set("approximator-huge", "controller.approximator.eta=-1e13", "controller.approximator.eta"),
+    _set("subnormal", "reference.omega=5e-324", "reference.omega", "1e-12"),
+    _set("deep-value", "controller.approximator.centers=" + "[" * 600 + "]" * 600,
+         "controller.approximator.centers", "nest too deeply"),
+    _set("deep-key", "a." * 600 + "b=1", "a.a.a", "nest too deeply"),
+    _set("surrogate-in-process", "scenario.description=\udcff", "scenario.description", "UTF-8"),
+    _set("surrogate-key", "scenario.\udcff=1", "scenario.\\xff", "UTF-8"),
+    _set("surrogate-argv", b"scenario.description=\xff", "scenario.description", "UTF-8", sub=True),
+    _set("surrogate-argv-check", b"scenario.description=\xfe\xff", "scenario.description", command="check",
+         sub=True),
+    _set("control-char", "scenario.description=a\x1bb", "scenario.description", "control"),
+    _set("newline-in-name", 'scenario.name="a\\nb"', "scenario.name", "safe file name"),
+    _set("name-dotdot", 'scenario.name="../../x"', "scenario.name", "safe file name"),
+    _set("name-absolute", "scenario.name=/tmp/x", "scenario.name", "safe file name"),
+    _set("name-empty", 'scenario.name=""', "scenario.name", "safe file name"),
+    _set("name-dotdot-compare", 'scenario.name=".."', "scenario.name", command="compare"),
+    _set("unknown-key", "controller.kk=1", "controller.kk", "unknown key"),
+    _set("value-not-table", "sim.t_end.x=1", "sim.t_end", "not a table"),
+    _set("no-equals", "sim.t_end", "", "expected dotted.key=value"),
+    _set("negative-gain", "controller.k1=-1", "controller.k1"),
+    _set("delay-past-the-run", "sensor.actuation_delay=1000000000000", "sensor.actuation_delay"),
+    # MuJoCo refuses to compile the model (a mass below mjMINVAL): today a ValueError traceback, exit 1
+    Case("set-tiny-mass-scale-panda", ("run", "panda_sine", "--set", "plant.mass_scale=1e-12", "--set",
+                                       "sim.t_end=0.01", "--set", "metrics.settle_time=0", "--quiet",
+                                       "--out", "{out}"), 2, scenario.locate("panda_sine"), "plant.mass_scale",
+         marks=(pytest.mark.xfail(reason="build: a model MuJoCo cannot compile is not a ScenarioError",
+                                  strict=False),)),
+]
+
+#: Runs that end with exit 0 (ok) or 3 (a barrier breached): they write their outputs.
+VALID: list[Case] = [
+    Case("ok-short-run", ("run", "paper_one_link", *SHORT_RUN, "--quiet", "--out", "{out}"), 0),
+    Case("breach", ("run", "paper_one_link", "--set", "constraints.tau_d=2.0", "--set", "sim.t_end=5",
+                    "--quiet", "--out", "{out}"), 3),
+]
+
+# ----- exit 4 (the simulation diverged): add cases here, e.g.
+#   Case("diverged-...", ("run", "paper_one_link", "--set", "...", "--quiet", "--out", "{out}"), 4),
+DIVERGED: list[Case] = []
+
+CASES = INVALID + VALID + DIVERGED
+
+
+def _invoke(case: Case, tmp_path: Path, capsys, monkeypatch) -> tuple[int, str, str, Path]:
+    file = case.file(tmp_path) if callable(case.file) else case.file
+    out = tmp_path / "out"
+    fill = lambda a: a.replace("{file}", str(file)).replace("{out}", str(out)) if isinstance(a, str) else a  # noqa: E731
+    argv = [fill(a) for a in case.argv]
+    monkeypatch.chdir(tmp_path)  # a default output folder would be tmp_path/runs
+    if case.subprocess:
+        proc = subprocess.run([sys.executable, "-m", "blf_mujoco", *argv], capture_output=True,
+                              cwd=tmp_path, timeout=120)
+        return (proc.returncode, proc.stdout.decode("utf-8", "backslashreplace"),
+                proc.stderr.decode("utf-8", "backslashreplace"), file)
+    code = cli.main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err, file
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, id=c.id, marks=c.marks) for c in CASES])
+def test_exit_codes(case: Case, tmp_path, capsys, monkeypatch):
+    code, out, err, file = _invoke(case, tmp_path, capsys, monkeypatch)
+    assert "Traceback" not in out + err, err
+    assert code == case.code, err
+    assert not (tmp_path / "runs").exists()
+    if case.code == 2:
+        lines = err.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), err
+        assert printable(str(file)) in lines[0], lines[0]
+        if case.key:  # the key (or its start) right after the source
+            assert f"): {case.key}" in lines[0] or f"{printable(str(file))}: {case.key}" in lines[0], lines[0]
+        for text in case.texts:
+            assert text in lines[0], lines[0]
+        assert not (tmp_path / "out").exists(), "an invalid input wrote outputs"
+        assert out == ""
+    else:
+        resolved = tmp_path / "out" / "scenario.toml"
+        assert resolved.is_file() and resolved.stat().st_size > 0
+        scenario.load(resolved)  # the written scenario reads back
+
+
+# ------------------------------------------------------------------------------- property test
+def _flat_keys(table: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for k, v in table.items():
+        key = f"{prefix}.{k}" if prefix else k
+        keys.append(key)
+        if isinstance(v, dict):
+            keys += _flat_keys(v, key)
+    return keys
+
+
+def test_set_overrides_load_or_fail_with_one_line(tmp_path, capsys, monkeypatch):
+    """Random ``--set`` overrides of paper_one_link: load + resolve succeeds (and then, for a few of
+    them, a 0.01 s run works and writes a scenario.toml that reads back), or raises a ScenarioError
+    whose text is one line naming the file; never any other exception."""
+    pytest.importorskip("hypothesis")
+    import tomllib
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    known = _flat_keys(tomllib.loads(PAPER.read_text())) + [
+        "sensor.q_noise", "sensor.actuation_delay", "plant.mass_scale", "plant.payload.mass",
+        "plant.random.mass_scale", "disturbances", "video.fps", "output.record_every", "output.plots",
+        "initial.random", "initial.random_fraction", "sim.engine", "model.params", "model.params.n",
+        "nominal.mass_scale", "compare.pd.kp", "controller.approximator.layout",
+        "controller.approximator.grid_points"]
+    word = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=6)
+    keys = st.one_of(
+        st.sampled_from(known),
+        st.lists(word, min_size=1, max_size=3).map(".".join),
+        st.tuples(st.sampled_from(known), word).map(".".join),
+        st.text(max_size=12),
+    )
+    surrogates = st.text(alphabet=st.characters(min_codepoint=0xDC80, max_codepoint=0xDCFF), min_size=1,
+                         max_size=3)
+    scalars = st.one_of(
+        st.booleans(), st.integers(-3, 10), st.integers(), st.integers(-2**70, 2**70),
+        st.floats(-3.0, 3.0), st.floats(), st.text(max_size=8), surrogates, st.dates(),
+        st.sampled_from(["one_link", "two_link", "serial_arm", "blf", "pd", "ctc", "sinusoid", "setpoint",
+                         "lwnn", "rbf", "none", "grid", "online", "explicit", "Euler", "python", "box",
+                         "feasible", "white", "step"]),
+    )
+    values = st.recursive(scalars, lambda c: st.lists(c, max_size=3) | st.dictionaries(word, c, max_size=3),
+                          max_leaves=8)
+
+    def toml(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, float):
+            return repr(v) if v == v and abs(v) != float("inf") else {"nan": "nan", "inf": "inf",
+                                                                         "-inf": "-inf"}[repr(v)]
+        if isinstance(v, str):
+            return json.dumps(v, ensure_ascii=False)
+        if isinstance(v, list):
+            return "[" + ", ".join(toml(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {toml(x)}" for k, x in v.items()) + "}"
+        return v.isoformat()  # a date
+
+    raw = st.one_of(values.map(toml), st.text(max_size=12), surrogates,
+                    st.just("9" * 5000), st.just("[" * 600 + "]" * 600))
+    numeric = ["initial.q", "initial.qd", "controller.k1", "controller.k2", "controller.k3",
+               "controller.lambda1", "controller.lambda2", "constraints.b1", "constraints.tau_d",
+               "reference.amplitude", "reference.omega", "controller.approximator.mu",
+               "controller.approximator.eta", "sensor.q_noise"]
+    plausible = st.tuples(st.sampled_from(numeric), st.floats(0.0, 2.0).map(repr)).map("=".join)
+    overrides = st.one_of(st.lists(st.tuples(keys, raw).map("=".join), min_size=1, max_size=3),
+                          st.lists(plausible, min_size=1, max_size=2))  # these often load and run
+    runs = []
+
+    @settings(max_examples=100, deadline=None, database=None, derandomize=True,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(overrides)
+    def check(ovs):
+        try:
+            scenario.resolve(scenario.load(PAPER, ovs))
+        except ScenarioError as exc:
+            text = str(exc)
+            assert len(text.splitlines()) == 1 and text.startswith(str(PAPER)), text
+            text.encode("utf-8")  # printable: no surrogates
+            return
+        if len(runs) >= 3:
+            return
+        out = tmp_path / f"run{len(runs)}"
+        argv = ["run", str(PAPER)] + [a for o in ovs for a in ("--set", o)]
+        argv += ["--set", "sim.t_end=0.01", "--set", "metrics.settle_time=0", "--quiet", "--out", str(out)]
+        code = cli.main(argv)
+        err = capsys.readouterr().err
+        runs.append((ovs, code))
+        assert code in (0, 2, 3, 4), (ovs, code, err)
+        if code == 2:
+            assert len(err.splitlines()) == 1 and err.startswith("error: "), err
+        else:
+            scenario.load(out / "scenario.toml")
+
+    monkeypatch.chdir(tmp_path)
+    check()
+    assert not (tmp_path / "runs").exists()
