@@ -12,7 +12,7 @@ are evaluated, per joint and per constraint:
 
 (a) As written. Omega_1 and Omega_tau are the whole barrier sets abs(e1) <= k1, abs(e2) <= k2. Then
     A1 = Y + lambda1 k1 in closed form, and A_r is infinite: tau_r contains xi = e2/(k2^2 - e2^2),
-    unbounded as abs(e2) -> k2 (NOTES.md errata 6). The torque condition is *vacuous*: no finite
+    unbounded as abs(e2) -> k2 (docs/errata.md#e6). The torque condition is *vacuous*: no finite
     tau_d satisfies it.
 
 (b) Over the sub-level set that V(0) allows. By (39), V' <= -2 lambda V + beta, so for all t
@@ -35,7 +35,7 @@ are evaluated, per joint and per constraint:
 
 Verdicts: holds, fails, undecided, vacuous (the condition cannot hold for any finite bound).
 The theorem is a continuous-time result: the check also reports omega dt, the discrete e2-e3
-loop's frequency times the control period (NOTES.md observation 1), along the reference and at
+loop's frequency times the control period (docs/errata.md#o1), along the reference and at
 worst over the position box.
 """
 
@@ -51,7 +51,7 @@ from blf_mujoco import runner, scenario
 from blf_mujoco.approximators import get_approximator
 from blf_mujoco.schema import validate_table
 
-#: omega dt above this is flagged. NOTES.md observation 1 saw the loop go unstable as omega dt -> 1;
+#: omega dt above this is flagged. docs/errata.md#o1 saw the loop go unstable as omega dt -> 1;
 #: scenarios/two_link_sine.toml went unstable at omega dt = 0.21 (2 kHz) and ran at 0.11 (4 kHz).
 OMEGA_DT_WARN = 0.15
 
@@ -169,7 +169,7 @@ class Report:
         L += _table(self.sublevel)
         L += ["", f"Discrete time: omega dt = {self.omega_dt:.3g} along y_d(t), {self.omega_box_dt:.3g} at worst in "
               f"the position box (omega = {self.omega:.4g} / {self.omega_box:.4g} rad/s: the e2-e3 loop's frequency "
-              f"sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)), NOTES obs. 1); "
+              f"sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)), docs/errata.md#o1); "
               + ("ok" if self.omega_dt <= OMEGA_DT_WARN else "WARNING")
               + f" (flagged above {OMEGA_DT_WARN}: two_link_sine went unstable at 0.21 and ran at 0.11)"]
         if self.sublevel.holds():
@@ -444,7 +444,7 @@ def check(scn: scenario.Scenario, epsilon: float | None = None, samples: int = 4
         conds.append(_condition(j, "q", "b1 >= k1 + A", float(k1[i] + A[i]), float(b1[i])))
         conds.append(_condition(j, "qd", "b2 >= k2 + A1", float(k2[i] + A1a[i]), float(b2[i])))
         conds.append(_condition(j, "tau", "tau_d >= k3 + A_r", math.inf, float(tau_d[i]),
-                                note="A_r = inf: xi = e2/(k2^2 - e2^2) is unbounded on abs(e2) <= k2, errata 6"))
+                                note="A_r = inf: xi = e2/(k2^2 - e2^2) is unbounded on abs(e2) <= k2, docs/errata.md#e6"))
     literal = Reading("as written (33)-(34)", {"e1": list(k1), "e2": list(k2), "e3": list(k3)},
                       list(A1a), [math.inf] * n, [math.inf] * n, conds)
 

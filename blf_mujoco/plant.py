@@ -6,7 +6,7 @@ for *scoring* only: M(q), the bias and passive forces, and from them the true
 
     f(q, q') = M(q)^-1 (qfrc_passive - qfrc_bias)        so that  q'' = f + M^-1 tau
 
-(NOTES.md, "Plant and the unknown": the sign that makes (1) and (44) true).
+(docs/errata.md#e2: the sign that makes (1) and (44) true).
 
 :class:`NominalModel` is the controller's own model instance, compiled separately from the same
 MJCF (possibly perturbed); it gives M(q), solves M(q) x = y, and gives G(q) and the bias and

@@ -85,9 +85,9 @@ def main(docs: Path) -> Path:
     lines += [
         "",
         "Both use the paper's plant (44), reference, initial state, constraints, gains and NN layout, with",
-        "k3 = 9 (errata 3), f learned with the sign that makes q'' = f + M^-1 tau true (errata 2),",
-        "e3(0) = 0 (errata 4), one period of y_d as horizon, 10 pi s (errata 7), and physics and control",
-        "at 1 kHz. They differ only in c_theta (errata 5).",
+        "k3 = 9 ([E3](errata.md#e3)), f learned with the sign that makes q'' = f + M^-1 tau true ([E2](errata.md#e2)),",
+        "e3(0) = 0 ([E4](errata.md#e4)), one period of y_d as horizon, 10 pi s ([E7](errata.md#e7)), and physics and control",
+        "at 1 kHz. They differ only in c_theta ([E5](errata.md#e5)).",
         "",
         "## Claims",
         "",
@@ -132,7 +132,7 @@ def main(docs: Path) -> Path:
         "",
         f"- As published (c_theta = 0.5), the constraints {_verdict(_claims(pub)['constraints never violated'])}; "
         f"{pub['theta_at_bound_fraction']:.0%} of the NN's parameters end at the projection bound, so the",
-        "  local models cannot reach f = -q' - 4.9 cos q (errata 5). f - f_hat stays at "
+        "  local models cannot reach f = -q' - 4.9 cos q ([E5](errata.md#e5)). f - f_hat stays at "
         f"{pub['rms_f_tilde_settled'][0]:.2f} rad/s^2 rms and the",
         f"  tracking error settles at about {pub['rms_e1_settled'][0]:.3f} rad rms instead of near 0. The "
         "integral-like state e3 absorbs",
@@ -142,7 +142,7 @@ def main(docs: Path) -> Path:
         f"{cor['max_abs_e1_settled'][0]:.4f} rad and",
         f"  f - f_hat is {cor['rms_f_tilde_settled'][0]:.3f} rad/s^2 rms after 2 s "
         f"({cor['_rms_f_tilde_after_10s']:.3f} after 10 s).",
-        "- The theorem's a-priori condition (35) is a separate question (errata 6); the constraints here",
+        "- The theorem's a-priori condition (35) is a separate question ([E6](errata.md#e6)); the constraints here",
         "  hold in simulation, which is all this page claims.",
         "",
         "## Figures",
@@ -224,7 +224,7 @@ def arms_page(docs: Path) -> Path:
         f"{count(lambda m, m0: m0['status'] == 'ok' and _agg(m0['rms_e1']) > _agg(m['rms_e1']))} "
         f"(f at rest is tens of rad/s^2 on these arms: gravity through M^-1).",
         "",
-        "NOTES observation 2 applies: e3 carries part of f as well, so f - f_hat need not reach 0 for",
+        "[O2](errata.md#o2) applies: e3 carries part of f as well, so f - f_hat need not reach 0 for",
         "tracking to be good.",
         "",
         "## Figures",

@@ -18,7 +18,7 @@ def test_paper_scenario_keeps_every_constraint_and_tracks(root):
     assert m["status"] == "ok", m["stop_reason"]
     assert all(sum(v) == 0 for v in m["violations"].values()), m["violations"]
     assert min(min(v) for v in m["min_margin"].values()) > 0.1
-    # Tracks, but not to zero: c_theta = 0.5 saturates the NN (errata 5).
+    # Tracks, but not to zero: c_theta = 0.5 saturates the NN (docs/errata.md#e5).
     assert m["max_abs_e1_settled"][0] < 0.1
     assert m["theta_at_bound_fraction"] > 0.5
 

@@ -1,4 +1,4 @@
-"""``blf-mujoco check``: condition (35) on the paper's example (errata 6) and on variants where it holds."""
+"""``blf-mujoco check``: condition (35) on the paper's example (docs/errata.md#e6) and on variants where it holds."""
 
 import math
 
@@ -32,7 +32,7 @@ def test_paper_example_as_written_errata_6(paper):
     assert paper.literal.A1 == [pytest.approx(1.1)]
     assert qd.required == pytest.approx(1.7) and qd.margin == pytest.approx(-0.7) and qd.verdict == "fails"
     # A_r is infinite on |e2| <= k2: vacuous.
-    assert math.isinf(paper.literal.Ar[0]) and tau.verdict == "vacuous" and "errata 6" in tau.note
+    assert math.isinf(paper.literal.Ar[0]) and tau.verdict == "vacuous" and "docs/errata.md#e6" in tau.note
 
 
 def test_paper_example_over_the_sublevel_set_of_V0(paper):

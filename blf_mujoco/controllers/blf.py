@@ -12,7 +12,7 @@ Per joint i (all vectors length n, products elementwise unless M is involved):
     e3' = -lambda3 e3 - diag(k3^2 - e3^2) M(q)^-1 xi                                 (19)
     tau = tau_r + e3                                                                 (19)
 
-e3 = tau - tau_r is a controller state (NOTES.md): the torque is the reference torque plus e3,
+e3 = tau - tau_r is a controller state (docs/errata.md#e4): the torque is the reference torque plus e3,
 and e3 is integrated once per control period so that tau_r never has to be differentiated.
 M(q) comes from the controller's nominal model; f_hat from its approximator (eq. 28), adapted by
 the learning signal xi (eq. 29).
@@ -31,7 +31,7 @@ rounds to exactly 1 (see ``kernels.blf_torque``).
 e1 and e2 are not controller states: if the plant carries them onto their barriers the law is
 undefined and :meth:`BLFController.compute` raises :class:`~blf_mujoco.errors.BarrierBreach`.
 
-Initialisation (errata 4): ``e3_init = "zero"`` gives e3(0) = 0, tau(0) = tau_r(0), as (19)
+Initialisation (docs/errata.md#e4): ``e3_init = "zero"`` gives e3(0) = 0, tau(0) = tau_r(0), as (19)
 implies; ``"tau_zero"`` gives tau(0) = 0, e3(0) = -tau_r(0), as the theorem assumes (which needs
 |tau_r(0)| < k3).
 """
@@ -173,7 +173,7 @@ class BLFParams(StrictModel):
     k1: PosPerJoint  # rad, barrier on e1, (4)
     k2: PosPerJoint  # rad/s, barrier on e2, (9)
     k3: PosPerJoint  # N m, barrier on e3, (16)
-    e3_init: Literal["zero", "tau_zero"] = "zero"  # errata 4
+    e3_init: Literal["zero", "tau_zero"] = "zero"  # docs/errata.md#e4
     approximator: dict[str, Any] = Field(default_factory=lambda: {"kind": "none"})
 
 

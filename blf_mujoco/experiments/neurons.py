@@ -302,7 +302,7 @@ def page(cap, loop, figs, wall, quick) -> str:
           f"both networks (eta = Gamma, c_theta = c_w), mu = {LOOP_RADIUS:g} h (the paper's ratio) and b = "
           f"{LOOP_WIDTH:g} h; the whole horizon of the scenario. What is learned online depends on the learning",
           "rate and on the excitation along one trajectory as much as on the architecture, and e3 carries part",
-          "of f (NOTES obs. 2): rms(f - f_hat + M^-1 e3) is the part of f that neither carries.", ""]
+          "of f ([O2](errata.md#o2)): rms(f - f_hat + M^-1 e3) is the part of f that neither carries.", ""]
     for lp in loop:
         L += [f"### `{lp['name']}` (eta = Gamma = {lp['eta']:g}, c_theta = c_w = {lp['c']:g}, horizon {lp['t_end']:g} s, "
               f"settled: t > {lp['settle']:g} s, physics step {lp['dt']:g} s)", "",
