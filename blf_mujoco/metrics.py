@@ -35,10 +35,16 @@ class _Rms:
         self.count = np.zeros(n, dtype=np.int64)
 
     def add(self, x: np.ndarray) -> None:
-        if len(x):
+        if not len(x):
+            return
+        sq = np.einsum("ij,ij->j", x, x)
+        if np.isnan(sq).any():  # rare (a breach row): skip the NaN entries
             ok = ~np.isnan(x)
-            self.sq += np.sum(np.where(ok, x * x, 0.0), axis=0)
+            sq = np.sum(np.where(ok, x * x, 0.0), axis=0)
             self.count += ok.sum(axis=0)
+        else:
+            self.count += len(x)
+        self.sq += sq
 
     def value(self) -> np.ndarray:
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -51,7 +57,10 @@ class _MaxAbs:
 
     def add(self, x: np.ndarray) -> None:
         if len(x):
-            self.v = np.fmax(self.v, np.nanmax(np.where(np.isnan(x), -np.inf, np.abs(x)), axis=0))
+            top = np.maximum(np.max(x, axis=0), -np.min(x, axis=0))
+            if np.isnan(top).any():  # rare (a breach row): NaN entries skipped
+                top = np.nanmax(np.where(np.isnan(x), -np.inf, np.abs(x)), axis=0)
+            self.v = np.fmax(self.v, top)
 
     def value(self) -> np.ndarray:
         return np.where(self.v == -np.inf, np.nan, self.v)
@@ -135,14 +144,18 @@ class Accumulator:
             self.maxabs[name].add(cols[name])
         for key, c, sig in self.constraints:
             x = cols[sig]
-            x = x[np.isfinite(x).all(axis=1)]  # a breached run's last torque row is NaN
-            self.viol[key] += c.is_violated(x).sum(axis=0)
-            self.near[key] += c.near_active(x).sum(axis=0)
+            if not np.isfinite(x).all():
+                x = x[np.isfinite(x).all(axis=1)]  # a breached run's last torque row is NaN
+            g = c.g(x)
+            self.viol[key] += np.count_nonzero((g >= 0) if c.strict else (g > 0), axis=0)
+            margin = -g / c.bound
+            self.near[key] += np.count_nonzero((margin >= 0) & (margin < 0.05), axis=0)
             if len(x):
-                self.margin[key] = np.minimum(self.margin[key], np.min(c.margin(x), axis=0))
+                self.margin[key] = np.minimum(self.margin[key], np.min(margin, axis=0))
                 self.margin_rows[key] += len(x)
         tc = cols["tau_cmd"]
-        tc = tc[np.isfinite(tc).all(axis=1)]
+        if not np.isfinite(tc).all():
+            tc = tc[np.isfinite(tc).all(axis=1)]
         self.sat += (np.abs(tc) > self.tau_c.bound).sum(axis=0)
         self.sat_rows += len(tc)
         has_fhat = "f_hat" in self.signals

@@ -168,19 +168,21 @@ class Recorder:
 
     def _add_preview(self, kept: dict[str, np.ndarray]) -> None:
         count = len(kept["t"])
-        idx = self._preview_rows + np.arange(count)
-        sel = idx % self._preview_stride == 0
-        for name, x in kept.items():
-            self._preview.setdefault(name, []).append(np.array(x[sel]))
+        if self._preview_stride == 1:  # the kept arrays are fresh: held, not copied
+            for name, x in kept.items():
+                self._preview.setdefault(name, []).append(x)
+        else:
+            sel = (self._preview_rows + np.arange(count)) % self._preview_stride == 0
+            for name, x in kept.items():
+                self._preview.setdefault(name, []).append(x[sel])
         self._preview_rows += count
-        size = sum(len(p) for p in self._preview["t"])
-        if size > self._preview_cap:  # halve: keep every other kept row
+        self._preview_size = getattr(self, "_preview_size", 0) + len(self._preview["t"][-1])
+        if self._preview_size > self._preview_cap:  # halve: keep every other row
             self._preview_stride *= 2
             for name, parts in self._preview.items():
-                whole = np.concatenate(parts)
-                self._preview[name] = [whole[::2]]
-        if kept:  # the run's last row is always in the preview
-            self._last = {name: np.array(x[-1:]) for name, x in kept.items()}
+                self._preview[name] = [np.concatenate(parts)[::2].copy()]
+            self._preview_size = len(self._preview["t"][0])
+        self._last = {name: x[-1:] for name, x in kept.items()}  # the run's last row is always shown
 
     def preview(self) -> dict[str, np.ndarray]:
         """A bounded subset of the kept rows (the plots), always with the last row."""
