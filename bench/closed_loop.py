@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 import mujoco
-import numpy as np
 from numba import njit
 
 from blf_mujoco import kernels, runner, scenario

@@ -90,8 +90,15 @@ def build(res: Resolved) -> Setup:
             injection.apply_plant_error(spec, cfg.plant, drawn)
             return models.compile_plant(spec, res.tau_d, cfg.sim.timestep, cfg.sim.integrator)
 
-        plant = Plant(plant_model())
-        nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
+        try:
+            plant = Plant(plant_model())
+        except ValueError as exc:  # MuJoCo refused the plant's model (e.g. a mass below mjMINVAL)
+            key = "plant.mass_scale" if drawn["mass_scale"] != 1.0 else "plant"
+            raise ConfigValueError(key, f"MuJoCo cannot compile the plant's model: {exc}") from None
+        try:
+            nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
+        except ValueError as exc:
+            raise ConfigValueError("nominal.mass_scale", f"MuJoCo cannot compile the nominal model: {exc}") from None
         reference = build_reference(res.reference, n)
         centry = controllers.get_controller(res.controller.kind)
         # Only an oracle controller gets the plant's exact model, compiled from the same spec.

@@ -160,13 +160,15 @@ def cmd_compare(args) -> int:
 def cmd_check(args) -> int:
     import json
 
-    from blf_mujoco import feasibility, metrics, scenario
+    from blf_mujoco import feasibility, metrics, outputs, scenario
 
     scn = scenario.load(args.scenario, args.set)
+    if args.json:
+        outputs.check_output_path(Path(args.json), "--json", scn.source, folder=False)
     report = feasibility.check(scn, epsilon=args.epsilon, samples=args.samples)
     print(report.text())
     if args.json:
-        Path(args.json).write_text(json.dumps(metrics.jsonable(report.to_dict()), indent=2) + "\n")
+        outputs.write_text_atomic(Path(args.json), json.dumps(metrics.jsonable(report.to_dict()), indent=2) + "\n")
     return 0
 
 
@@ -184,6 +186,10 @@ def cmd_sweep(args) -> int:
     from blf_mujoco import sweep
 
     out = Path(args.out) if args.out else None
+    if out is not None:
+        from blf_mujoco import outputs
+
+        outputs.check_output_path(out, "--out", str(args.sweep), folder=True)
     summary = sweep.run_sweep(args.sweep, out, executor=args.executor, workers=args.workers,
                               address=args.address, progress=not args.quiet)
     if not args.quiet:
@@ -285,7 +291,7 @@ def _mujoco_import_error() -> str | None:
     except Exception as exc:  # noqa: BLE001
         gl = os.environ.get("MUJOCO_GL")
         why = (str(exc).strip().splitlines() or [""])[-1]
-        return (f"cannot import mujoco" + (f" with MUJOCO_GL={gl} (unset it or choose egl/osmesa)" if gl else "")
+        return ("cannot import mujoco" + (f" with MUJOCO_GL={gl} (unset it or choose egl/osmesa)" if gl else "")
                 + f": {type(exc).__name__}: {why}")
     return None
 
@@ -304,6 +310,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. ``blf-mujoco check ... | head``: the reader left
+        try:
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - no flush error at exit
+        except OSError:
+            pass
+        return 0
 
 
 if __name__ == "__main__":

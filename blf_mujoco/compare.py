@@ -38,7 +38,6 @@ import csv
 import datetime
 import json
 import platform
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,7 +48,7 @@ from blf_mujoco import controllers, metrics, models, runner, scenario
 from blf_mujoco.approximators import get_approximator
 from blf_mujoco.errors import ConfigValueError, ScenarioError
 from blf_mujoco.plant import NominalModel
-from blf_mujoco.schema import validate_table
+from blf_mujoco.schema import is_safe_name, validate_table
 
 #: Bandwidth and damping of the PD and computed-torque presets.
 PRESET_OMEGA = 5.0  # rad/s
@@ -67,7 +66,6 @@ PRESETS = {
 }
 DEFAULT_CONTROLLERS = ["blf_lwnn", "blf_rbf", "blf_none", "pd", "pd_gravity", "ctc_oracle"]
 
-_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 #: Columns of compare.csv, one row per (controller, joint). Empty cells: not applicable.
 CSV_COLUMNS = [
@@ -161,7 +159,7 @@ def entries(scn: scenario.Scenario, names: list[str]) -> list[Entry]:
     res0 = scenario.resolve(scn)
     extra = scn.cfg.compare
     for key in extra:
-        if not _NAME.match(key):
+        if not is_safe_name(key):
             raise scn.error(f"compare.{key}", "a compare name may contain only letters, digits, '_', '.', '-'")
     if not names:
         raise scn.error("", "--controllers: no controller named")
@@ -370,39 +368,48 @@ def _short(v) -> str:
 def run(scn: scenario.Scenario, names: list[str], out_dir: Path, command: str,
         progress=None, series: bool = True) -> tuple[list[tuple[Entry, runner.RunResult]], list[Path]]:
     """Run every entry on the scenario; write the table, the plots and each entry's outputs
-    (``series=False``: metrics.json and scenario.toml only, no timeseries.npz)."""
-    from blf_mujoco import plots
+    (``series=False``: metrics.json and scenario.toml only, no timeseries.npz) into ``out_dir``,
+    whole (staged and renamed into place, :mod:`blf_mujoco.outputs`)."""
+
+    from blf_mujoco.outputs import RunFolder
 
     ents = entries(scn, names)
-    results = []
-    for e in ents:
-        if progress is not None:
-            progress(e.name)
-        setup = runner.build(e.res)
-        r = runner.simulate(setup)
-        results.append((e, r))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
+    folder = RunFolder(out_dir, scn.source)  # checked before any run; written whole at the end
+    try:
+        results = []
+        for e in ents:
+            if progress is not None:
+                progress(e.name)
+            setup = runner.build(e.res)
+            r = runner.simulate(setup)
+            results.append((e, r))
+        _write(scn, ents, results, folder.staging, command, series)
+        folder.commit()
+    except BaseException:
+        folder.abort()
+        raise
+    written = sorted(p for p in Path(out_dir).rglob("*") if p.is_file())
+    return results, written
+
+
+def _write(scn, ents, results, out_dir: Path, command: str, series: bool) -> None:
+    from blf_mujoco import plots
+
     for e, r in results:
         if series:
-            written += runner.write_outputs(r, e.res, out_dir / e.name, plots=False)
+            runner.write_outputs(r, e.res, out_dir / e.name, plots=False)
         else:
             d = out_dir / e.name
             d.mkdir(parents=True, exist_ok=True)
             (d / "metrics.json").write_text(json.dumps(metrics.jsonable(r.metrics), indent=2) + "\n")
             (d / "scenario.toml").write_text(f"# resolved from {e.res.scenario.source}\n"
                                              + scenario.to_toml(e.res.to_dict()))
-            written += [d / "metrics.json", d / "scenario.toml"]
     table = rows(results)
-    written.append(write_csv(table, out_dir / "compare.csv"))
+    write_csv(table, out_dir / "compare.csv")
     figs = plots.overlay({e.name: r.series for e, r in results}, ents[0].res, out_dir,
                          oracle={e.name for e in ents if e.oracle},
                          k1=_k1(ents))
-    written += figs
-    p = out_dir / "compare.md"
-    p.write_text(markdown(scn, results, table, command, figs) + "\n")
-    written.append(p)
-    return results, written
+    (out_dir / "compare.md").write_text(markdown(scn, results, table, command, figs) + "\n")
 
 
 def _k1(ents: list[Entry]):

@@ -37,9 +37,8 @@ from __future__ import annotations
 import collections
 import copy
 import time
-from pathlib import Path
-
 import warnings
+from pathlib import Path
 
 import numpy as np
 from dm_env import specs
@@ -51,10 +50,9 @@ with warnings.catch_warnings():
     from dm_control.mujoco import wrapper
     from dm_control.rl import control
 
-from blf_mujoco import kernels, loop, runner, scenario
+from blf_mujoco import loop, runner, scenario
 from blf_mujoco.errors import BarrierBreach
 from blf_mujoco.plant import Plant
-from blf_mujoco.recording import MemorySink
 from blf_mujoco.reference import RefSample
 
 #: Observation keys, in order.
@@ -193,7 +191,7 @@ class ScenarioTask(control.Task):
         model.body_inertia[:] = self._body_inertia
         physics.plant.reset(su.q0, su.qd0)
         self._control = ActionControl(loop.signal_table(self.n))
-        self._loop = loop.Loop(su, self._control, runner.recorder_factory(su, MemorySink(), self._drop_disturbance))
+        self._loop = loop.Loop(su, self._control, runner.recorder_factory(su, None, self._drop_disturbance))
         self._loop.observe()
         self._result = None
         self._wall0 = time.perf_counter()

@@ -503,7 +503,7 @@ def check(scn: scenario.Scenario, epsilon: float | None = None, samples: int = 4
 
 def _suggestions(r: Report, res, g, A, Y, e1_0, e2_0, e3_init) -> list[str]:
     out = []
-    k1, k2, k3, l1 = g["k1"], g["k2"], g["k3"], g["lambda1"]
+    k1, k2, l1 = g["k1"], g["k2"], g["lambda1"]
     b1, b2, tau_d = res.b1, res.b2, res.tau_d
     for i, j in enumerate(res.joint_names):
         ca = {c.constraint: c for c in r.literal.conditions if c.joint == j}

@@ -31,6 +31,7 @@ from blf_mujoco.schema import (
     register_kind_tags,
 )
 
+
 # --------------------------------------------------------------------------------------- schemas
 class _Dist(StrictModel):
     amplitude: PerJoint  # N m (white: standard deviation)

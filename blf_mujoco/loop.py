@@ -5,7 +5,7 @@ Per control period k (t = k dt), in this order, in :func:`run`:
 1. **observe**: y_d, y_d', y_d'' from the reference block; the measured state
    q_m = Q(q + n_q), q'_m = Q(q' + n_qd) (noise and quantisation, ``[sensor]``).
 2. **control**: the controller writes tau_cmd from (t, q_m, q'_m, y_d...). It is either a compiled
-   law (the BLF law of eqs. 6-19 with f_hat = 0 or the locally weighted NN, :func:`_control_blf`)
+   law (the BLF law of eqs. 6-19 with f_hat = 0 or the locally weighted NN, inside :func:`run`)
    or a call back into Python (any other controller, the dm_control / Gymnasium agent's action),
    through a C function pointer (numba first-class function; about 0.5 us a call). A non-zero
    code from it ends the run at this step (a barrier reached: the law is undefined; the row holds
@@ -46,8 +46,8 @@ import ctypes
 import math
 from typing import NamedTuple
 
-import numpy as np
 import numba.experimental.function_type  # noqa: F401  (first-class functions: the Python callback)
+import numpy as np
 from numba import njit, types
 
 from blf_mujoco import kernels
@@ -214,43 +214,6 @@ def observe(r, I, L, qpos, qvel):
 
 
 @njit(cache=True)
-def _control_blf(L, law, nom, nn, counts, clock, nn_ns):
-    """Phase 2, compiled: the BLF law (6)-(19) with the NN (28)-(30); the same kernels, in the same
-    order, as :class:`~blf_mujoco.controllers.blf.BLFController`. Returns 0 or a barrier code of
-    :func:`kernels.blf_errors`."""
-    qm, qdm, tau = L[_QM], L[_QDM], L[_TAU_CMD]
-    code = kernels.blf_errors(qm, qdm, L[_YD], L[_YD_DOT], L[_YD_DDOT], law.lambda1, law.k1, law.k2,
-                              law.e1, law.alpha1, law.e2, law.alpha1_dot, law.xi, law.s, law.X)
-    nf = nn.nf[0] if nn.kind == 1 else 0
-    if code != 0:  # as BLFController._errors: no value of another instant in the breach row
-        for i in range(qm.shape[0]):
-            law.f_hat[i] = math.nan
-            law.tau_r[i] = math.nan
-            law.e3[i] = math.nan
-            law.minv_e3[i] = math.nan
-        counts[0] = 0
-        counts[1] = nf
-        return code
-    na = 0
-    if nn.kind == 1:
-        t0 = kernels.monotonic_ns(clock)
-        na = kernels.lwnn_evaluate(law.X, nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta, nn.nf,
-                                   nn.mu2_new, nn.allocate, nn.w_gen, nn.xn, nn.active, nn.wbar, nn.phi,
-                                   law.f_hat)
-        nn_ns[0] += kernels.monotonic_ns(clock) - t0
-    kernels.blf_torque(nom.m, nom.d, nom.qpos, nom.M, qm, law.e2, law.s, law.f_hat, law.lambda2, law.v,
-                       law.tau_r, law.e3_state, law.e3, tau, law.xi, law.minv_e3, law.u, law.k3, law.decay,
-                       law.k3dt)
-    if nn.kind == 1:
-        t0 = kernels.monotonic_ns(clock)
-        kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, law.xi, nn.dt_eta, nn.c_theta)
-        nn_ns[0] += kernels.monotonic_ns(clock) - t0
-    counts[0] = na
-    counts[1] = nn.nf[0] if nn.kind == 1 else 0
-    return 0
-
-
-@njit(cache=True)
 def _record(r, t, buf, L, C, counts):
     """Phase 6: row r of the record block = [t, L (row-major), C (row-major), n_active, n_fields]."""
     row = buf[r]
@@ -283,46 +246,89 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     ``mode`` 1: the compiled BLF law (``law``, ``nom``, ``nn``); 0: ``callback(k)`` (which has
     written tau_cmd, the controller's signals C and the counters). Returns (steps done, code):
     code 0 ok, > 0 the controller stopped (its code), DIVERGED, REJECTED or CALLBACK_ERROR.
+
+    The named tuples are unpacked by field name once, here, not per step (a field read from a
+    tuple argument in every step costs about 1 us on a 7-DOF arm).
     """
-    n = P.qpos.shape[0]
+    qpos, qvel, qacc, ctrl, applied_force = P.qpos, P.qvel, P.qacc, P.ctrl, P.actuator_force
+    dist = I.dist
+    qm, qdm, tau, tau_applied, tau_mj, f = L[_QM], L[_QDM], L[_TAU_CMD], L[_TAU_APPLIED], L[_TAU], L[_F]
+    yd, yd_dot, yd_ddot = L[_YD], L[_YD_DOT], L[_YD_DDOT]
+    # The BLF law (controllers/blf.py; eqs. 6-19) and its NN (approximators/lwnn.py; eqs. 21-30).
+    lambda1, k1_, k2_, k3_, lambda2 = law.lambda1, law.k1, law.k2, law.k3, law.lambda2
+    decay, k3dt, e3_state = law.decay, law.k3dt, law.e3_state
+    e1, alpha1, e2, alpha1_dot, xi, s, X = law.e1, law.alpha1, law.e2, law.alpha1_dot, law.xi, law.s, law.X
+    v, tau_r, e3, minv_e3, u, f_hat = law.v, law.tau_r, law.e3, law.minv_e3, law.u, law.f_hat
+    nm, nd, nqpos, nM = nom.m, nom.d, nom.qpos, nom.M
+    nn_on, nf = nn.kind == 1, nn.nf
+    n = qpos.shape[0]
     for k in range(k0, k1):
         t = k * dt
         r = k - b0
-        observe(r, I, L, P.qpos, P.qvel)
-        if mode == 1:
-            code = _control_blf(L, law, nom, nn, counts, clock, nn_ns)
+        # 1. observe
+        observe(r, I, L, qpos, qvel)
+        # 2. control
+        if mode == 1:  # the compiled BLF law: the kernels BLFController calls, in its order
+            code = kernels.blf_errors(qm, qdm, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, e1, alpha1, e2,
+                                      alpha1_dot, xi, s, X)
+            if code != 0:  # as BLFController._errors: no value of another instant in the breach row
+                for i in range(n):
+                    f_hat[i] = math.nan
+                    tau_r[i] = math.nan
+                    e3[i] = math.nan
+                    minv_e3[i] = math.nan
+                counts[0] = 0
+            else:
+                na = 0
+                if nn_on:
+                    t0 = kernels.monotonic_ns(clock)
+                    na = kernels.lwnn_evaluate(X, nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta, nf,
+                                               nn.mu2_new, nn.allocate, nn.w_gen, nn.xn, nn.active, nn.wbar,
+                                               nn.phi, f_hat)
+                    nn_ns[0] += kernels.monotonic_ns(clock) - t0
+                kernels.blf_torque(nm, nd, nqpos, nM, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
+                                   xi, minv_e3, u, k3_, decay, k3dt)
+                if nn_on:
+                    t0 = kernels.monotonic_ns(clock)
+                    kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi, nn.dt_eta, nn.c_theta)
+                    nn_ns[0] += kernels.monotonic_ns(clock) - t0
+                counts[0] = na
+            counts[1] = nf[0] if nn_on else 0
         else:
             code = callback(k)
-        if code == CALLBACK_ERROR:
-            return k, code
+            if code == CALLBACK_ERROR:
+                return k, code
+        # 4. score (the true state and f at this state), and the disturbance of this period
         for i in range(n):
-            L[_Q, i] = P.qpos[i]
-            L[_QD, i] = P.qvel[i]
-            L[_DIST, i] = I.dist[r, i]
+            L[_Q, i] = qpos[i]
+            L[_QD, i] = qvel[i]
+            L[_DIST, i] = dist[r, i]
         if code != 0:  # the controller stopped: no torque was applied at this step
             for i in range(n):
-                L[_TAU_CMD, i] = math.nan
-                L[_TAU_APPLIED, i] = math.nan
-                L[_TAU, i] = math.nan
-            kernels.plant_true_f(P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, L[_F])
+                tau[i] = math.nan
+                tau_applied[i] = math.nan
+                tau_mj[i] = math.nan
+            kernels.plant_true_f(P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, f)
             _record(r, t, buf, L, C, counts)
             return k + 1, code
-        kernels.delay(I.ring, k, L[_TAU_CMD], L[_TAU_APPLIED])
-        kernels.plant_true_f(P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, L[_F])
-        kernels.plant_step(P.m, P.d, P.ctrl, L[_TAU_APPLIED], P.lo, P.hi, P.substeps, P.qfrc_applied,
-                           I.dist[r])
+        # 3. actuate
+        kernels.delay(I.ring, k, tau, tau_applied)
+        kernels.plant_true_f(P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, f)
+        # 5. step
+        kernels.plant_step(P.m, P.d, ctrl, tau_applied, P.lo, P.hi, P.substeps, P.qfrc_applied, dist[r])
         rejected = False
         for i in range(n):
-            L[_TAU, i] = P.actuator_force[i]
-        for i in range(n):
+            tau_mj[i] = applied_force[i]
             # MuJoCo discards every control when one is NaN or beyond 1e10 (mjWARN_BADCTRL): the
             # motors (gear 1, gain 1) then apply 0 where the clamped command was not 0.
-            if P.actuator_force[i] == 0.0 and not (P.ctrl[i] == 0.0):
+            if applied_force[i] == 0.0 and not (ctrl[i] == 0.0):
                 rejected = True
+        # 6. record
         _record(r, t, buf, L, C, counts)
+        # 7. check
         if rejected:
             return k + 1, REJECTED
-        if _bad(P.qpos) or _bad(P.qvel) or _bad(P.qacc):
+        if _bad(qpos) or _bad(qvel) or _bad(qacc):
             return k + 1, DIVERGED
     return k1, 0
 

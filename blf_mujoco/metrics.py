@@ -9,8 +9,10 @@ Per-joint metrics are lists of length n. Constraint metrics use the sign rule of
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from blf_mujoco.constraints import BoxConstraint
 
@@ -26,170 +28,202 @@ def _lst(x) -> list:
 MAX_PERIODS = 10_000
 
 
-class _Rms:
-    """Root mean square over time per column, NaN entries skipped (a breach row's uncomputed
-    signals); NaN where a column has no value."""
+class Acc(NamedTuple):
+    """The running sums of :class:`Accumulator` (arrays updated in place by :func:`_accumulate`)."""
 
-    def __init__(self, n: int):
-        self.sq = np.zeros(n)
-        self.count = np.zeros(n, dtype=np.int64)
-
-    def add(self, x: np.ndarray) -> None:
-        if not len(x):
-            return
-        sq = np.einsum("ij,ij->j", x, x)
-        if np.isnan(sq).any():  # rare (a breach row): skip the NaN entries
-            ok = ~np.isnan(x)
-            sq = np.sum(np.where(ok, x * x, 0.0), axis=0)
-            self.count += ok.sum(axis=0)
-        else:
-            self.count += len(x)
-        self.sq += sq
-
-    def value(self) -> np.ndarray:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(self.count > 0, np.sqrt(self.sq / np.maximum(self.count, 1)), np.nan)
+    rms_sq: np.ndarray  # (5, n): e1, e1 settled, f - f_hat settled, + M^-1 e3 settled, f settled
+    rms_cnt: np.ndarray  # (5, n) int64, entries that were not NaN
+    maxabs: np.ndarray  # (7, n): e1, e1 settled, e2, e3, q, qd, tau_cmd (-inf: none yet)
+    viol: np.ndarray  # (c, n) int64, per constraint
+    near: np.ndarray  # (c, n) int64
+    margin: np.ndarray  # (c, n), smallest margin (inf: none yet)
+    margin_rows: np.ndarray  # (c,) int64, rows with every entry finite
+    sat: np.ndarray  # (n,) int64, |tau_cmd| > tau_d
+    f_count: np.ndarray  # (1,) int64: settled rows with f_hat
+    f_mean: np.ndarray  # (n,) Welford's running mean of f
+    f_m2: np.ndarray  # (n,) and sum of squared deviations
+    ft_sq: np.ndarray  # (n,) sum of (f - f_hat)^2 (NaN propagates, as a plain mean does)
+    win_sq: np.ndarray  # (MAX_PERIODS, 2, n): per reference period, e1 and f - f_hat
+    win_cnt: np.ndarray  # (MAX_PERIODS, 2, n) int64
+    win_seen: np.ndarray  # (MAX_PERIODS,) bool
+    scalars: np.ndarray  # rows, sat_rows, active_sum, fields_final, t_last
 
 
-class _MaxAbs:
-    def __init__(self, n: int):
-        self.v = np.full(n, -np.inf)
+class Columns(NamedTuple):
+    """Offsets of the columns :func:`_accumulate` reads in a record row (-1: absent)."""
 
-    def add(self, x: np.ndarray) -> None:
-        if len(x):
-            top = np.maximum(np.max(x, axis=0), -np.min(x, axis=0))
-            if np.isnan(top).any():  # rare (a breach row): NaN entries skipped
-                top = np.nanmax(np.where(np.isnan(x), -np.inf, np.abs(x)), axis=0)
-            self.v = np.fmax(self.v, top)
+    t: int
+    q: int
+    qd: int
+    yd: int
+    tau_cmd: int
+    f: int
+    e2: int
+    e3: int
+    f_hat: int
+    minv_e3: int
+    n_active: int
+    n_fields: int
 
-    def value(self) -> np.ndarray:
-        return np.where(self.v == -np.inf, np.nan, self.v)
+
+@njit(cache=True)
+def _acc_rms(acc_sq, acc_cnt, j, i, x):
+    if x == x:  # not NaN
+        acc_sq[j, i] += x * x
+        acc_cnt[j, i] += 1
 
 
-class _Moments:
-    """Count, mean and sum of squared deviations (Chan et al.'s merge), for a variance; and the
-    plain sum of a second signal's squares (NaN propagates) for a mean square."""
+@njit(cache=True)
+def _acc_max(maxabs, j, i, x):
+    a = abs(x)
+    if a > maxabs[j, i]:  # False for NaN: skipped
+        maxabs[j, i] = a
 
-    def __init__(self, n: int):
-        self.count = 0
-        self.mean = np.zeros(n)
-        self.m2 = np.zeros(n)
-        self.sq = np.zeros(n)
 
-    def add(self, x: np.ndarray, y: np.ndarray) -> None:
-        m = len(x)
-        if not m:
-            return
-        mean_b = np.mean(x, axis=0)
-        m2_b = np.sum((x - mean_b) ** 2, axis=0)
-        total = self.count + m
-        delta = mean_b - self.mean
-        self.mean = self.mean + delta * (m / total)
-        self.m2 = self.m2 + m2_b + delta**2 * (self.count * m / total)
-        self.count = total
-        self.sq = self.sq + np.sum(y * y, axis=0)
+@njit(cache=True)
+def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, settle, period, acc):
+    """Add the rows of one record block (the loop's raw rows) to the running sums ``acc``."""
+    n = tau_bound.shape[0]
+    sc = acc.scalars
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        t = row[c.t]
+        settled = t > settle
+        for i in range(n):
+            e1 = row[c.q + i] - row[c.yd + i]  # tracking on the true state
+            _acc_rms(acc.rms_sq, acc.rms_cnt, 0, i, e1)
+            _acc_max(acc.maxabs, 0, i, e1)
+            if settled:
+                _acc_rms(acc.rms_sq, acc.rms_cnt, 1, i, e1)
+                _acc_max(acc.maxabs, 1, i, e1)
+            if c.e2 >= 0:
+                _acc_max(acc.maxabs, 2, i, row[c.e2 + i])
+            if c.e3 >= 0:
+                _acc_max(acc.maxabs, 3, i, row[c.e3 + i])
+            _acc_max(acc.maxabs, 4, i, row[c.q + i])
+            _acc_max(acc.maxabs, 5, i, row[c.qd + i])
+            _acc_max(acc.maxabs, 6, i, row[c.tau_cmd + i])
+        for j in range(con_off.shape[0]):  # constraints, on rows where every entry is finite
+            o = con_off[j]
+            finite = True
+            for i in range(n):
+                if not math.isfinite(row[o + i]):
+                    finite = False
+            if not finite:  # a breached run's last torque row is NaN
+                continue
+            acc.margin_rows[j] += 1
+            for i in range(n):
+                g = abs(row[o + i] - con_center[j, i]) - con_bound[j, i]  # g <= 0: satisfied
+                if (g >= 0.0) if con_strict[j] else (g > 0.0):
+                    acc.viol[j, i] += 1
+                m = -g / con_bound[j, i]  # 1 at the centre, 0 on the boundary
+                if m >= 0.0 and m < 0.05:
+                    acc.near[j, i] += 1
+                if m < acc.margin[j, i]:
+                    acc.margin[j, i] = m
+        finite = True
+        for i in range(n):
+            if not math.isfinite(row[c.tau_cmd + i]):
+                finite = False
+        if finite:
+            sc[1] += 1
+            for i in range(n):
+                if abs(row[c.tau_cmd + i]) > tau_bound[i]:
+                    acc.sat[i] += 1
+        if c.f_hat >= 0 and settled:
+            acc.f_count[0] += 1
+            cnt = acc.f_count[0]
+            for i in range(n):
+                f = row[c.f + i]
+                ft = f - row[c.f_hat + i]
+                _acc_rms(acc.rms_sq, acc.rms_cnt, 2, i, ft)
+                if c.minv_e3 >= 0:
+                    _acc_rms(acc.rms_sq, acc.rms_cnt, 3, i, ft + row[c.minv_e3 + i])
+                _acc_rms(acc.rms_sq, acc.rms_cnt, 4, i, f)
+                delta = f - acc.f_mean[i]
+                acc.f_mean[i] += delta / cnt
+                acc.f_m2[i] += delta * (f - acc.f_mean[i])
+                acc.ft_sq[i] += ft * ft
+        if period > 0.0:
+            p = math.floor(t / period)
+            if t < p * period:  # the window [p P, (p + 1) P) exactly
+                p -= 1
+            elif t >= (p + 1) * period:
+                p += 1
+            w = int(p)
+            if 0 <= w < acc.win_seen.shape[0]:
+                acc.win_seen[w] = True
+                for i in range(n):
+                    _acc_rms(acc.win_sq[w], acc.win_cnt[w], 0, i, row[c.q + i] - row[c.yd + i])
+                    if c.f_hat >= 0:
+                        _acc_rms(acc.win_sq[w], acc.win_cnt[w], 1, i, row[c.f + i] - row[c.f_hat + i])
+        sc[2] += row[c.n_active]
+        sc[3] = row[c.n_fields]
+        sc[4] = t
+        sc[0] += 1
+
+
+def _rms_value(sq: np.ndarray, cnt: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, np.sqrt(sq / np.maximum(cnt, 1)), np.nan)
 
 
 class Accumulator:
     """The metrics of one run, accumulated block by block over every control period.
 
     ``constraints`` use the sign rule of :mod:`blf_mujoco.constraints`; ``period`` (s) is the
-    reference's common period, or None. Feed it with :meth:`update` (dicts of column blocks: t
-    (m,), per-joint columns (m, n), counters (m,)), then read :meth:`result`.
+    reference's common period, or None. :meth:`update` takes a block of record rows (the loop's
+    raw rows, laid out by ``layout``: :class:`blf_mujoco.recording.Layout`) and adds it, in one
+    compiled pass; :meth:`result` gives the metrics.
     """
 
     def __init__(self, n: int, constraints: list[BoxConstraint], settle_time: float,
-                 period: float | None, signals: tuple[str, ...]):
+                 period: float | None, layout):
         self.n = n
         self.settle_time = float(settle_time)
         self.period = period
-        self.signals = set(signals)
+        self.signals = set(layout.names)
         by_name = {c.name: c for c in constraints}
         self.tau_c = by_name["tau_cmd"]
         self.constraints = [(key, by_name[sig], sig) for key, sig in CONSTRAINT_KEYS.items()
                             if sig in by_name and sig in self.signals]
-        self.rows = 0
-        self.t_last = None
-        z = lambda: np.zeros(n, dtype=np.int64)  # noqa: E731
-        self.viol = {key: z() for key, _, _ in self.constraints}
-        self.near = {key: z() for key, _, _ in self.constraints}
-        self.margin = {key: np.full(n, np.inf) for key, _, _ in self.constraints}
-        self.margin_rows = {key: 0 for key, _, _ in self.constraints}
-        self.sat = z()
-        self.sat_rows = 0
-        self.rms = {k: _Rms(n) for k in ("e1", "e1_settled", "f_tilde_settled", "eff_settled", "f_settled")}
-        self.maxabs = {k: _MaxAbs(n) for k in ("e1", "e1_settled", "e2", "e3", "q", "qd", "tau_cmd")}
-        self.f_moments = _Moments(n)
-        self.windows: dict[int, tuple[_Rms, _Rms]] = {}
-        self.active_sum = 0.0
-        self.fields_final = None
+        off = lambda name: layout.slices[name].start if name in layout.slices else -1  # noqa: E731
+        self.cols = Columns(t=0, q=off("q"), qd=off("qd"), yd=off("yd"), tau_cmd=off("tau_cmd"), f=off("f"),
+                            e2=off("e2"), e3=off("e3"), f_hat=off("f_hat"), minv_e3=off("minv_e3"),
+                            n_active=layout.slices["n_active"], n_fields=layout.slices["n_fields"])
+        nc = len(self.constraints)
+        self.con_off = np.array([off(sig) for _, _, sig in self.constraints], dtype=np.int64)
+        self.con_bound = np.array([np.broadcast_to(c.bound, (n,)) for _, c, _ in self.constraints]).reshape(nc, n)
+        self.con_center = np.array([np.broadcast_to(c.center if c.center is not None else 0.0, (n,))
+                                    for _, c, _ in self.constraints], dtype=float).reshape(nc, n)
+        self.con_strict = np.array([c.strict for _, c, _ in self.constraints], dtype=np.bool_)
+        self.tau_bound = np.broadcast_to(np.asarray(self.tau_c.bound, float), (n,)).copy()
+        zi = lambda *shape: np.zeros(shape, dtype=np.int64)  # noqa: E731
+        windows = MAX_PERIODS if period is not None else 1
+        self.acc = Acc(rms_sq=np.zeros((5, n)), rms_cnt=zi(5, n), maxabs=np.full((7, n), -np.inf),
+                       viol=zi(nc, n), near=zi(nc, n), margin=np.full((nc, n), np.inf), margin_rows=zi(nc),
+                       sat=zi(n), f_count=zi(1), f_mean=np.zeros(n), f_m2=np.zeros(n), ft_sq=np.zeros(n),
+                       win_sq=np.zeros((windows, 2, n)), win_cnt=zi(windows, 2, n),
+                       win_seen=np.zeros(windows, dtype=np.bool_), scalars=np.zeros(5))
 
-    def update(self, cols: dict[str, np.ndarray]) -> None:
-        t = cols["t"]
-        m = len(t)
-        if not m:
-            return
-        self.rows += m
-        self.t_last = float(t[-1])
-        settled = t > self.settle_time
-        e1 = cols["q"] - cols["yd"]  # tracking on the true state (the controller's e1 is a barrier)
-        self.rms["e1"].add(e1)
-        self.rms["e1_settled"].add(e1[settled])
-        self.maxabs["e1"].add(e1)
-        self.maxabs["e1_settled"].add(e1[settled])
-        for name in ("e2", "e3"):
-            if name in self.signals:
-                self.maxabs[name].add(cols[name])
-        for name in ("q", "qd", "tau_cmd"):
-            self.maxabs[name].add(cols[name])
-        for key, c, sig in self.constraints:
-            x = cols[sig]
-            if not np.isfinite(x).all():
-                x = x[np.isfinite(x).all(axis=1)]  # a breached run's last torque row is NaN
-            g = c.g(x)
-            self.viol[key] += np.count_nonzero((g >= 0) if c.strict else (g > 0), axis=0)
-            margin = -g / c.bound
-            self.near[key] += np.count_nonzero((margin >= 0) & (margin < 0.05), axis=0)
-            if len(x):
-                self.margin[key] = np.minimum(self.margin[key], np.min(margin, axis=0))
-                self.margin_rows[key] += len(x)
-        tc = cols["tau_cmd"]
-        if not np.isfinite(tc).all():
-            tc = tc[np.isfinite(tc).all(axis=1)]
-        self.sat += (np.abs(tc) > self.tau_c.bound).sum(axis=0)
-        self.sat_rows += len(tc)
-        has_fhat = "f_hat" in self.signals
-        if has_fhat:
-            f = cols["f"][settled]
-            ft = f - cols["f_hat"][settled]
-            self.rms["f_tilde_settled"].add(ft)
-            self.f_moments.add(f, ft)
-            if "minv_e3" in self.signals:
-                self.rms["eff_settled"].add(ft + cols["minv_e3"][settled])
-            self.rms["f_settled"].add(f)
-        if self.period is not None:
-            P = self.period
-            p = np.floor(t / P)
-            p = p - (t < p * P) + (t >= (p + 1) * P)  # the window [p P, (p + 1) P) exactly
-            ft_all = cols["f"] - cols["f_hat"] if has_fhat else None
-            for w in np.unique(p):
-                w = int(w)
-                if w >= MAX_PERIODS:
-                    break
-                rows = p == w
-                acc = self.windows.setdefault(w, (_Rms(self.n), _Rms(self.n)))
-                acc[0].add(e1[rows])
-                if has_fhat:
-                    acc[1].add(ft_all[rows])
-        self.active_sum += float(np.sum(cols["n_active"]))
-        self.fields_final = int(cols["n_fields"][-1])
+    @property
+    def rows(self) -> int:
+        return int(self.acc.scalars[0])
+
+    def update(self, rows: np.ndarray) -> None:
+        if len(rows):
+            _accumulate(rows, self.cols, self.con_off, self.con_bound, self.con_center, self.con_strict,
+                        self.tau_bound, self.settle_time, float(self.period or 0.0), self.acc)
 
     def result(self, dt: float, steps_planned: int, stop_reason: str | None, diverged: bool,
                wall_time_s: float, controller_summary: dict, warnings: dict[str, int],
                status_override: str | None = None) -> dict:
         """The metrics (fields documented in docs/outputs.md)."""
+        a, sc = self.acc, self.acc.scalars
+        rows = int(sc[0])
+        keys = [key for key, _, _ in self.constraints]
         m: dict = {}
-        violations = {key: [int(v) for v in self.viol[key]] for key, _, _ in self.constraints}
+        violations = {key: [int(v) for v in a.viol[j]] for j, key in enumerate(keys)}
         any_violation = any(sum(v) for v in violations.values())
         if status_override is not None:
             status = status_override
@@ -201,46 +235,48 @@ class Accumulator:
             status = "ok"
         m["status"] = status
         m["stop_reason"] = stop_reason
-        m["t_end"] = float(self.t_last + dt) if self.rows else 0.0
-        m["steps"] = self.rows
+        m["t_end"] = float(sc[4] + dt) if rows else 0.0
+        m["steps"] = rows
         m["steps_planned"] = steps_planned
         m["settle_time"] = self.settle_time
-        m["rms_e1"] = _lst(self.rms["e1"].value())
-        m["rms_e1_settled"] = _lst(self.rms["e1_settled"].value())
-        m["max_abs_e1"] = _lst(self.maxabs["e1"].value())
-        m["max_abs_e1_settled"] = _lst(self.maxabs["e1_settled"].value())
-        for name in ("e2", "e3"):
+        rms = _rms_value(a.rms_sq, a.rms_cnt)
+        mx = np.where(a.maxabs == -np.inf, np.nan, a.maxabs)
+        m["rms_e1"] = _lst(rms[0])
+        m["rms_e1_settled"] = _lst(rms[1])
+        m["max_abs_e1"] = _lst(mx[0])
+        m["max_abs_e1_settled"] = _lst(mx[1])
+        for j, name in ((2, "e2"), (3, "e3")):
             if name in self.signals:
-                m[f"max_abs_{name}"] = _lst(self.maxabs[name].value())
-        m["max_abs_q"] = _lst(self.maxabs["q"].value())
-        m["max_abs_qd"] = _lst(self.maxabs["qd"].value())
-        m["max_abs_tau"] = _lst(self.maxabs["tau_cmd"].value())
+                m[f"max_abs_{name}"] = _lst(mx[j])
+        m["max_abs_q"] = _lst(mx[4])
+        m["max_abs_qd"] = _lst(mx[5])
+        m["max_abs_tau"] = _lst(mx[6])
         m["violations"] = violations
-        m["min_margin"] = {key: (_lst(self.margin[key]) if self.margin_rows[key] else None)
-                           for key, _, _ in self.constraints}
-        m["near_active_steps"] = {key: [int(v) for v in self.near[key]] for key, _, _ in self.constraints}
-        m["saturated_fraction"] = _lst(self.sat / self.sat_rows) if self.sat_rows else None
+        m["min_margin"] = {key: (_lst(a.margin[j]) if a.margin_rows[j] else None) for j, key in enumerate(keys)}
+        m["near_active_steps"] = {key: [int(v) for v in a.near[j]] for j, key in enumerate(keys)}
+        m["saturated_fraction"] = _lst(a.sat / sc[1]) if sc[1] else None
         if "f_hat" in self.signals:
-            fm = self.f_moments
-            m["rms_f_tilde_settled"] = _lst(self.rms["f_tilde_settled"].value())
+            count = int(a.f_count[0])
+            m["rms_f_tilde_settled"] = _lst(rms[2])
             with np.errstate(divide="ignore", invalid="ignore"):
-                var = fm.m2 / fm.count if fm.count else np.full(self.n, np.nan)
-                m["nmse_f_settled"] = _lst((fm.sq / fm.count) / var) if fm.count else _lst(var)
+                var = a.f_m2 / count if count else np.full(self.n, np.nan)
+                m["nmse_f_settled"] = _lst((a.ft_sq / count) / var) if count else _lst(var)
             if "minv_e3" in self.signals:
                 # e2' contains f - f_hat + M^-1 e3: e3 also carries part of f (docs/errata.md#o2).
-                m["rms_f_tilde_eff_settled"] = _lst(self.rms["eff_settled"].value())
-            m["rms_f_settled"] = _lst(self.rms["f_settled"].value())
+                m["rms_f_tilde_eff_settled"] = _lst(rms[3])
+            m["rms_f_settled"] = _lst(rms[4])
         if self.period is not None:
             # Per period of the reference: does learning make the second period better than the first?
-            ws = sorted(self.windows)
+            ws = np.flatnonzero(a.win_seen)
+            win = _rms_value(a.win_sq[ws], a.win_cnt[ws])
             m["reference_period"] = float(self.period)
-            m["rms_e1_by_period"] = [_lst(self.windows[w][0].value()) for w in ws]
+            m["rms_e1_by_period"] = [_lst(w[0]) for w in win]
             if "f_hat" in self.signals:
-                m["rms_f_tilde_by_period"] = [_lst(self.windows[w][1].value()) for w in ws]
+                m["rms_f_tilde_by_period"] = [_lst(w[1]) for w in win]
         has_nn = controller_summary.get("neurons", 0) > 0  # fields exist only for an approximator with neurons
-        if has_nn and self.rows:
-            m["active_fields_mean"] = self.active_sum / self.rows
-            m["fields_final"] = self.fields_final
+        if has_nn and rows:
+            m["active_fields_mean"] = float(sc[2]) / rows
+            m["fields_final"] = int(sc[3])
         m.update(dict(controller_summary.items()))
         m["mujoco_warnings"] = dict(warnings)
         m["wall_time_s"] = float(wall_time_s)

@@ -46,6 +46,18 @@ def check_output_path(path: Path, what: str, source: str, folder: bool) -> Path:
     return path
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a file whole: a temporary file beside it, renamed over it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex[:12]}")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 class RunFolder:
     """A run's output folder: checked at construction, staged, committed or aborted."""
 

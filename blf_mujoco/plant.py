@@ -28,6 +28,7 @@ import numpy as np
 
 from blf_mujoco.models import check_arm
 
+
 def _mujoco_warning(message: str) -> None:
     # MuJoCo's default handler prints and appends to MUJOCO_LOG.TXT in the working directory; the
     # runs count warnings through MjData.warning (metrics "mujoco_warnings"), so only log them.

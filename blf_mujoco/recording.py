@@ -17,7 +17,6 @@ So the memory a run needs does not depend on its horizon when it streams to disk
 
 from __future__ import annotations
 
-import os
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -59,137 +58,155 @@ class Layout:
 
 # ---------------------------------------------------------------------------------------- sinks
 class MemorySink:
-    """The kept rows in memory; :meth:`finish` returns them as arrays."""
+    """The kept rows in memory (raw record rows, one copy per block); :meth:`finish` splits them
+    into columns."""
 
-    def __init__(self):
-        self._parts: dict[str, list[np.ndarray]] = {}
+    def __init__(self, layout: Layout, drop: set[str]):
+        self.layout, self.drop = layout, drop
+        self._blocks: list[np.ndarray] = []
 
-    def append(self, cols: dict[str, np.ndarray]) -> None:
-        for name, x in cols.items():  # the recorder's columns are fresh arrays: kept as they are
-            self._parts.setdefault(name, []).append(x)
+    def append(self, rows: np.ndarray) -> None:
+        self._blocks.append(rows)
 
     def finish(self, extra: dict[str, np.ndarray]) -> Mapping[str, np.ndarray]:
-        return {name: np.concatenate(parts) for name, parts in self._parts.items()}
+        rows = np.concatenate(self._blocks) if self._blocks else np.zeros((0, self.layout.width))
+        return split(rows, self.layout, self.drop)
+
+
+def split(rows: np.ndarray, layout: Layout, drop=()) -> dict[str, np.ndarray]:
+    """Record rows -> series: contiguous columns, counters as integers, ``drop`` left out."""
+    out = {}
+    for name, col in layout.columns(rows).items():
+        if name in drop:
+            continue
+        out[name] = col.astype(np.int64) if name in COUNTERS else col
+    return out
 
 
 class DiskSink:
-    """The kept rows streamed to ``folder``: one raw file per column, appended block by block;
-    :meth:`finish` writes ``timeseries.npz`` (deflated, as ``numpy.savez_compressed``) from them one
-    column at a time and removes them. The series are then read lazily from the archive."""
+    """The kept rows streamed to ``folder`` (raw record rows appended to one file, block by
+    block); :meth:`finish` writes ``timeseries.npz`` (deflated, as ``numpy.savez_compressed``)
+    from it one column and one chunk at a time, and removes it. The series are then read lazily
+    from the archive."""
+
+    _CHUNK = 1 << 16  # rows per read when the archive is written
 
     def __init__(self, folder: Path):
         self.folder = Path(folder)
-        self._meta: dict[str, tuple[np.dtype, tuple[int, ...]]] = {}
-        self._files: dict[str, object] = {}
+        self.layout = None
+        self.drop: set[str] = set()
+        self._raw = self.folder / ".rows.raw"
+        self._file = None
         self.rows = 0
 
-    def append(self, cols: dict[str, np.ndarray]) -> None:
-        for name, x in cols.items():
-            x = np.ascontiguousarray(x)
-            if name not in self._files:
-                self._meta[name] = (x.dtype, x.shape[1:])
-                self._files[name] = open(self.folder / f".{name}.col", "wb")  # noqa: SIM115
-            self._files[name].write(x.tobytes())
-        if cols:
-            self.rows += len(next(iter(cols.values())))
+    def bind(self, layout: Layout, drop: set[str]) -> None:
+        self.layout, self.drop = layout, drop
+
+    def append(self, rows: np.ndarray) -> None:
+        if self._file is None:
+            self._file = open(self._raw, "wb")  # noqa: SIM115 - closed in finish/abort
+        self._file.write(np.ascontiguousarray(rows).tobytes())
+        self.rows += len(rows)
 
     def finish(self, extra: dict[str, np.ndarray]) -> Mapping[str, np.ndarray]:
-        for f in self._files.values():
-            f.close()
+        if self._file is not None:
+            self._file.close()
+        width = self.layout.width
+        data = (np.memmap(self._raw, dtype=np.float64, mode="r", shape=(self.rows, width))
+                if self.rows else np.zeros((0, width)))
         path = self.folder / "timeseries.npz"
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
             for name, x in extra.items():
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, np.asarray(x), allow_pickle=False)
-            for name, (dtype, tail) in self._meta.items():
-                raw = self.folder / f".{name}.col"
-                count = os.path.getsize(raw) // (dtype.itemsize * int(np.prod(tail, dtype=np.int64)) or 1)
-                header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
-                          "shape": (int(count),) + tuple(tail)}
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as f, open(raw, "rb") as src:
+            for name, sl in self.layout.slices.items():
+                if name in self.drop:
+                    continue
+                integer = name in COUNTERS
+                tail = () if isinstance(sl, int) else (sl.stop - sl.start,)
+                header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.int64 if integer else np.float64)),
+                          "fortran_order": False, "shape": (self.rows,) + tail}
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array_header_2_0(f, header)
-                    while chunk := src.read(1 << 22):
-                        f.write(chunk)
-                raw.unlink()
+                    for r0 in range(0, self.rows, self._CHUNK):
+                        col = data[r0: r0 + self._CHUNK, sl]
+                        f.write(np.ascontiguousarray(col.astype(np.int64) if integer else col).tobytes())
+        del data
+        if self._raw.exists():
+            self._raw.unlink()
         return np.load(path)
 
     def abort(self) -> None:
-        for f in self._files.values():
-            f.close()
+        if self._file is not None:
+            self._file.close()
 
 
 # ------------------------------------------------------------------------------------ recorder
 class Recorder:
     """Takes the loop's blocks: metrics over every row, the kept rows to a sink, a preview."""
 
-    def __init__(self, layout: Layout, accumulator, sink, every: int = 1,
-                 drop: tuple[str, ...] = ()):
+    def __init__(self, layout: Layout, accumulator, sink, every: int = 1, drop: tuple[str, ...] = ()):
         self.layout = layout
         self.width = layout.width
         self.accumulator = accumulator
-        self.sink = sink
-        self.every = int(every)
         self.drop = set(drop)  # columns not kept in the series (e.g. an all-zero disturbance)
+        self.sink = sink if sink is not None else MemorySink(layout, self.drop)
+        if isinstance(self.sink, MemorySink):
+            self.sink.layout, self.sink.drop = layout, self.drop
+        else:
+            self.sink.bind(layout, self.drop)
+        self.every = int(every)
         self.rows_seen = 0
         self.rows_kept = 0
-        self._preview: dict[str, list[np.ndarray]] = {}
+        self._preview: list[np.ndarray] = []
         self._preview_stride = 1
         self._preview_rows = 0
+        self._preview_size = 0
         self._preview_cap = max(2048, PREVIEW_BYTES // (8 * layout.width))
-        self._last: dict[str, np.ndarray] | None = None
-
-    def _kept(self, cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        out = {}
-        for name, x in cols.items():
-            if name in self.drop:
-                continue
-            out[name] = x.astype(np.int64) if name in COUNTERS else x
-        return out
+        self._last: np.ndarray | None = None
 
     def consume(self, rows: np.ndarray, k0: int, last: bool) -> None:
         """Rows of the periods k0 .. k0 + len(rows) - 1; ``last``: the run ends with them."""
         m = len(rows)
-        cols = self.layout.columns(rows)
-        if m:
-            self.accumulator.update(cols)
+        if not m:
+            return
+        self.accumulator.update(rows)
         if self.every == 1:
-            keep = np.ones(m, dtype=bool)
-            kept = self._kept(cols)
+            kept = rows.copy()
         else:
             keep = (k0 + np.arange(m)) % self.every == 0
-            if last and m:
+            if last:
                 keep[-1] = True
-            kept = self._kept({name: x[keep] for name, x in cols.items()})
-        if m and keep.any():
+            kept = rows[keep]
+        if len(kept):
             self.sink.append(kept)
             self._add_preview(kept)
         self.rows_seen += m
-        self.rows_kept += int(keep.sum())
+        self.rows_kept += len(kept)
 
-    def _add_preview(self, kept: dict[str, np.ndarray]) -> None:
-        count = len(kept["t"])
-        if self._preview_stride == 1:  # the kept arrays are fresh: held, not copied
-            for name, x in kept.items():
-                self._preview.setdefault(name, []).append(x)
+    def _add_preview(self, kept: np.ndarray) -> None:
+        count = len(kept)
+        if self._preview_stride == 1:
+            part = kept  # held, not copied (the sink holds the same rows)
         else:
-            sel = (self._preview_rows + np.arange(count)) % self._preview_stride == 0
-            for name, x in kept.items():
-                self._preview.setdefault(name, []).append(x[sel])
+            part = kept[(self._preview_rows + np.arange(count)) % self._preview_stride == 0]
+        self._preview.append(part)
         self._preview_rows += count
-        self._preview_size = getattr(self, "_preview_size", 0) + len(self._preview["t"][-1])
+        self._preview_size += len(part)
         if self._preview_size > self._preview_cap:  # halve: keep every other row
             self._preview_stride *= 2
-            for name, parts in self._preview.items():
-                self._preview[name] = [np.concatenate(parts)[::2].copy()]
-            self._preview_size = len(self._preview["t"][0])
-        self._last = {name: x[-1:] for name, x in kept.items()}  # the run's last row is always shown
+            self._preview = [np.concatenate(self._preview)[::2].copy()]
+            self._preview_size = len(self._preview[0])
+        self._last = kept[-1:]  # the run's last row is always shown
 
     def preview(self) -> dict[str, np.ndarray]:
         """A bounded subset of the kept rows (the plots), always with the last row."""
-        out = {name: np.concatenate(parts) for name, parts in self._preview.items()}
-        if self._last is not None and len(out.get("t", ())) and out["t"][-1] != self._last["t"][0]:
-            out = {name: np.concatenate([x, self._last[name]]) for name, x in out.items()}
-        return out
+        if not self._preview:
+            return split(np.zeros((0, self.width)), self.layout, self.drop)
+        rows = np.concatenate(self._preview)
+        if rows[-1, 0] != self._last[0, 0]:
+            rows = np.concatenate([rows, self._last])
+        return split(rows, self.layout, self.drop)
 
 
 class Observer:

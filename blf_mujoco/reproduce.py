@@ -230,7 +230,7 @@ def arms_page(docs: Path) -> Path:
         "## Figures",
         "",
     ]
-    for name, res, m, m0 in rows:
+    for name, res, _m, _m0 in rows:
         lines.append(f"### `{name}`: {res.cfg.scenario.description}")
         lines.append("")
         lines += _figure_lines(name)

@@ -24,7 +24,7 @@ import numpy as np
 from blf_mujoco import loop, metrics
 from blf_mujoco.build import Setup, build
 from blf_mujoco.outputs import RunFolder, write_outputs
-from blf_mujoco.recording import DiskSink, Layout, MemorySink, Observer, Recorder
+from blf_mujoco.recording import DiskSink, Layout, Observer, Recorder
 from blf_mujoco.scenario import Resolved, Scenario, resolve
 
 __all__ = ["EXIT_CODES", "Observer", "RunResult", "Setup", "build", "engine_for", "execute", "finish",
@@ -66,7 +66,7 @@ def recorder_factory(setup: Setup, sink, drop_disturbance: bool):
     def make(names: tuple[str, ...]) -> Recorder:
         layout = Layout(res.n, names)
         acc = metrics.Accumulator(res.n, setup.constraints, res.cfg.metrics.settle_time,
-                                  setup.reference.period(), signals=tuple(layout.names))
+                                  setup.reference.period(), layout)
         drop = ("disturbance",) if drop_disturbance else ()
         return Recorder(layout, acc, sink, res.cfg.output.record_every, drop)
 
@@ -85,7 +85,7 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
     engine = engine_for(setup)
     control = loop.control_phase(setup.controller, loop.signal_table(res.n), dt, engine)
     stream_any = setup.injection_stream().any_disturbance
-    lp = loop.Loop(setup, control, recorder_factory(setup, sink or MemorySink(), not stream_any))
+    lp = loop.Loop(setup, control, recorder_factory(setup, sink, not stream_any))
     lp.compile()  # first use in a process: outside the timed loop
     wall0 = time.perf_counter()
     try:

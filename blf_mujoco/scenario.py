@@ -22,7 +22,7 @@ import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -32,18 +32,16 @@ from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
 from blf_mujoco.injection import Disturbance, PlantCfg, SensorCfg
 from blf_mujoco.reference import get_reference, reference_kinds
 from blf_mujoco.schema import (
+    TOO_DEEP,
     NonNegativeFloat,
     PerJoint,
     PositiveFloat,
     PosPerJoint,
     SafeName,
     StrictModel,
-    TOO_DEEP,
     broadcast_per_joint,
-    register_kind_tags,
     validate_table,
 )
-
 
 #: The shipped scenarios (package data): ``blf-mujoco run NAME`` finds ``NAME.toml`` here.
 SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -187,8 +185,7 @@ class Scenario:
 MAX_FILE_BYTES = 4 * 2**20
 
 
-
-def _int_too_long(key: str) -> str:
+def _int_too_long() -> str:
     return (f"integer too long (more than {sys.get_int_max_str_digits()} digits; integers must satisfy "
             f"abs(n) <= 2**63 - 1)")
 
@@ -238,7 +235,7 @@ def parse_toml(text: str, source: str) -> dict:
         if not _is_int_limit(exc):
             raise ScenarioError(source, "", f"invalid TOML: {exc}") from None
         key = _huge_int_key(text)
-        raise ScenarioError(source, key, _int_too_long(key)) from None
+        raise ScenarioError(source, key, _int_too_long()) from None
 
 
 def read_toml(path: str | Path, source: str) -> dict:
@@ -276,7 +273,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     if not key or any(not p.strip() for p in key.split(".")):
         raise ValueError(f"--set '{_show(text)}': empty key")
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        parsed = tomllib.loads(f"v = {raw}")
+        value = parsed["v"] if len(parsed) == 1 else raw.strip()  # "1\nk = 2" is not one value
     except tomllib.TOMLDecodeError:
         value = raw.strip()
     except RecursionError:
@@ -284,7 +282,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     except ValueError as exc:
         if not _is_int_limit(exc):
             raise
-        raise ConfigValueError(key, _int_too_long(key)) from None
+        raise ConfigValueError(key, _int_too_long()) from None
     return key, value
 
 

@@ -53,7 +53,7 @@ _BAD_CHARS = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
 def _short_repr(value: Any, limit: int = 80) -> str:
     """``repr(value)``, cut to about ``limit`` characters (and safe for huge integers)."""
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
-        return f"an integer of {value.bit_length()} bits"
+        return f"an integer of about {round(value.bit_length() * 0.30103)} digits"
     try:
         text = repr(value)
     except ValueError:  # e.g. an int too long for str() inside a container
@@ -89,7 +89,7 @@ def _value_problem(v: Any) -> str | None:
         return None
     if isinstance(v, int):
         if abs(v) > MAX_ABS_INT:
-            return (f"integer out of range: abs(n) <= 2**63 - 1 (got {_short_repr(v)})")
+            return f"integer out of range: abs(n) <= 2**63 - 1 (got {_short_repr(v)})"
         return None
     if isinstance(v, str):
         try:
@@ -109,16 +109,17 @@ def _value_problem(v: Any) -> str | None:
     return None
 
 
-def _walk(value: Any, key: str, depth: int, too_deep: str) -> tuple[str, str] | None:
-    """The first (key, problem) in ``value``, depth first; keys as in error messages."""
-    stack = [(value, key, depth)]
+def _walk(value: Any, key: str) -> tuple[str, str] | None:
+    """The first (key, problem) in ``value``, depth first, without recursion; keys as in error
+    messages (``a.b[0]``)."""
+    stack = [(value, key, 0)]
     while stack:
         v, k, d = stack.pop()
         if isinstance(v, StrictModel):  # validated by its own fields
             continue
         if isinstance(v, dict):
             if d >= MAX_NESTING:
-                return k, too_deep
+                return k, TOO_DEEP
             items = []
             for name, x in v.items():
                 sub = f"{k}.{name}" if k else str(name)
@@ -128,7 +129,7 @@ def _walk(value: Any, key: str, depth: int, too_deep: str) -> tuple[str, str] | 
             stack.extend(reversed(items))
         elif isinstance(v, (list, tuple)):
             if d >= MAX_NESTING:
-                return k, too_deep
+                return k, TOO_DEEP
             stack.extend(reversed([(x, f"{k}[{i}]", d + 1) for i, x in enumerate(v)]))
         elif problem := _value_problem(v):
             return k, problem
@@ -142,7 +143,7 @@ TOO_DEEP = f"arrays and tables nest too deeply (at most {MAX_NESTING} levels)"
 def check_values(value: Any, key: str = "") -> None:
     """Raise :class:`ConfigValueError` naming the first value of a raw (TOML) ``value`` that breaks
     the limits of the module docstring: numbers, integers, strings, nesting, dates."""
-    found = _walk(value, key, 0, TOO_DEEP)
+    found = _walk(value, key)
     if found:
         raise ConfigValueError(*found)
 
@@ -155,7 +156,7 @@ class StrictModel(BaseModel):
     def _within_limits(cls, value: Any) -> Any:
         """Every field, of every subclass: the limits of the module docstring (a value converted by
         the schema, e.g. a big int in a float field, is checked here)."""
-        found = _walk(value, "", 0, TOO_DEEP)
+        found = _walk(value, "")
         if found:
             sub, problem = found
             raise ValueError(f"{problem} (at {sub})" if sub else problem)

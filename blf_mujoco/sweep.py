@@ -59,7 +59,6 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
@@ -71,7 +70,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from blf_mujoco.errors import ConfigValueError, ScenarioError
-from blf_mujoco.schema import StrictModel, validate_table
+from blf_mujoco.schema import SafeName, StrictModel, validate_table
 
 
 class RandomSpec(StrictModel):
@@ -94,7 +93,7 @@ class RandomSpec(StrictModel):
 
 
 class SweepCfg(StrictModel):
-    name: str
+    name: SafeName  # the folder runs/sweeps/<name>: a safe file name
     base: str  # base scenario, relative to the sweep file
     description: str = ""
     mode: Literal["grid", "random"] = "grid"
@@ -120,16 +119,11 @@ def _toml_literal(v: Any) -> str:
 def load(path: str | Path) -> tuple[SweepCfg, Path]:
     """Read and validate a sweep file (or a shipped one by name, ``sweeps/NAME``); returns the
     config and the base scenario's path."""
-    from blf_mujoco.scenario import locate
+    from blf_mujoco.scenario import locate, read_toml
 
     path = locate(path)
     source = str(path)
-    try:
-        table = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(source, "", f"cannot read: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "", f"invalid TOML: {exc}") from None
+    table = read_toml(path, source)  # one line for unreadable, non-UTF-8 or malformed files
     try:
         cfg = validate_table(SweepFile, table, "").sweep
     except ConfigValueError as exc:
@@ -196,10 +190,8 @@ def run_point(base: str, overrides: list[str], run_dir: str, point: dict[str, An
     Writes ``params.json`` and ``scenario.toml`` first and ``metrics.json`` last (atomically), so
     that a folder with ``metrics.json`` is a finished run. An invalid point writes ``error.json``.
     """
+    from blf_mujoco import __version__, runner, scenario
     from blf_mujoco import metrics as metrics_mod
-    from blf_mujoco import runner, scenario
-
-    from blf_mujoco import __version__
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -47,11 +47,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.reference import RefSample
 from blf_mujoco.build import Setup
+from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.recording import Observer
-from blf_mujoco.reference import build_reference
+from blf_mujoco.reference import RefSample, build_reference
 
 #: Offscreen backends tried in order when MUJOCO_GL is not set.
 BACKENDS = ("egl", "osmesa")

@@ -86,7 +86,10 @@ def test_e3_update_converges_to_the_ode_of_19():
             c.compute(i * dt, q, qd, ref, tau)
         e3, u, h = 0.0, 0.2 / (0.36 - 0.04), 1e-6
         for _ in range(int(round(T / h))):
-            a = rhs(e3, u); b = rhs(e3 + h / 2 * a, u); cc = rhs(e3 + h / 2 * b, u); d = rhs(e3 + h * cc, u)
+            a = rhs(e3, u)
+            b = rhs(e3 + h / 2 * a, u)
+            cc = rhs(e3 + h / 2 * b, u)
+            d = rhs(e3 + h * cc, u)
             e3 += h / 6 * (a + 2 * b + 2 * cc + d)
         err = abs(c.e3_state[0] - e3)
         assert err < 50 * dt * abs(e3), (dt, err, e3)

@@ -2,8 +2,8 @@
 
 Exit codes (blf_mujoco/cli.py): 0 ok, 2 invalid input (one line ``error: ...`` on stderr naming the
 file and the key, nothing written, no traceback), 3 a constraint or barrier was breached, 4 the
-simulation diverged. The bad inputs are small files in ``tests/corpus/`` (each says what it breaks
-in its first line) and ``--set`` overrides; the big ones (deep nesting) are generated here.
+simulation diverged. The bad inputs are small files in ``tests/corpus/`` (see its README.md)
+and ``--set`` overrides; the big ones (deep nesting) are generated here.
 """
 
 from __future__ import annotations
@@ -77,7 +77,6 @@ def _set(case_id: str, override: str | bytes, key: str, *texts: str, command="ru
 
 
 # sweep.load reads its file with its own code: these pass once it uses scenario.read_toml.
-_SWEEP_XFAIL = (pytest.mark.xfail(reason="sweep.load does not use scenario.read_toml yet", strict=False),)
 
 INVALID: list[Case] = [
     # the file itself: not text, not TOML, too deep for the parser
@@ -87,9 +86,9 @@ INVALID: list[Case] = [
     *_file(CORPUS / "no-such-file.toml", "", "cannot read"),
     *_file(_deep_arrays, "", "nest too deeply"),
     *_file(_deep_tables, "", "nest too deeply"),
-    *_file(CORPUS / "not-utf8.toml", "", "not UTF-8", commands=("sweep",), marks=_SWEEP_XFAIL),
-    *_file(CORPUS / "binary.toml", "", "not UTF-8", commands=("sweep",), marks=_SWEEP_XFAIL),
-    *_file(_deep_arrays, "", "nest too deeply", commands=("sweep",), marks=_SWEEP_XFAIL),
+    *_file(CORPUS / "not-utf8.toml", "", "not UTF-8", commands=("sweep",)),
+    *_file(CORPUS / "binary.toml", "", "not UTF-8", commands=("sweep",)),
+    *_file(_deep_arrays, "", "nest too deeply", commands=("sweep",)),
     # one bad key
     *_file(_deep_but_parseable, "controller.approximator.centers", "nest too deeply"),
     *_file(CORPUS / "huge-int.toml", "scenario.seed", "too long"),
@@ -135,12 +134,21 @@ INVALID: list[Case] = [
     _set("no-equals", "sim.t_end", "", "expected dotted.key=value"),
     _set("negative-gain", "controller.k1=-1", "controller.k1"),
     _set("delay-past-the-run", "sensor.actuation_delay=1000000000000", "sensor.actuation_delay"),
-    # MuJoCo refuses to compile the model (a mass below mjMINVAL): today a ValueError traceback, exit 1
+    # MuJoCo refuses to compile the model (a mass below mjMINVAL): one line naming the key
     Case("set-tiny-mass-scale-panda", ("run", "panda_sine", "--set", "plant.mass_scale=1e-12", "--set",
                                        "sim.t_end=0.01", "--set", "metrics.settle_time=0", "--quiet",
-                                       "--out", "{out}"), 2, scenario.locate("panda_sine"), "plant.mass_scale",
-         marks=(pytest.mark.xfail(reason="build: a model MuJoCo cannot compile is not a ScenarioError",
-                                  strict=False),)),
+                                       "--out", "{out}"), 2, scenario.locate("panda_sine"), "plant.mass_scale"),
+    Case("set-tiny-nominal-mass-scale-panda", ("run", "panda_sine", "--set", "nominal.mass_scale=1e-12", "--set",
+                                               "sim.t_end=0.01", "--set", "metrics.settle_time=0", "--quiet",
+                                               "--out", "{out}"), 2, scenario.locate("panda_sine"),
+         "nominal.mass_scale"),
+    # outputs that cannot be written: refused before the run
+    Case("out-is-a-file", ("run", "paper_one_link", *SHORT_RUN, "--quiet", "--out", str(CORPUS / "README.md")), 2,
+         scenario.locate("paper_one_link"), "--out"),
+    Case("out-under-proc", ("run", "paper_one_link", *SHORT_RUN, "--quiet", "--out", "/proc/blf"), 2,
+         scenario.locate("paper_one_link"), "--out"),
+    Case("out-dev-null", ("run", "paper_one_link", *SHORT_RUN, "--quiet", "--out", "/dev/null"), 2,
+         scenario.locate("paper_one_link"), "--out"),
 ]
 
 #: Runs that end with exit 0 (ok) or 3 (a barrier breached): they write their outputs.
@@ -150,9 +158,15 @@ VALID: list[Case] = [
                     "--quiet", "--out", "{out}"), 3),
 ]
 
-# ----- exit 4 (the simulation diverged): add cases here, e.g.
-#   Case("diverged-...", ("run", "paper_one_link", "--set", "...", "--quiet", "--out", "{out}"), 4),
-DIVERGED: list[Case] = []
+#: Runs that end 4 (diverged) or 5 (MuJoCo rejected the control): they keep their logs too.
+DIVERGED: list[Case] = [
+    Case("diverged", ("run", "paper_one_link", "--set", "sim.t_end=1", "--set", "metrics.settle_time=0.1",
+                      "--set", 'disturbances=[{kind="step", amplitude=1e12, t_on=0.5}]', "--quiet",
+                      "--out", "{out}"), 4),
+    Case("rejected", ("run", "paper_one_link", "--set", "sim.t_end=1", "--set", "metrics.settle_time=0.1",
+                      "--set", "constraints.tau_d=1e12", "--set", 'controller={kind="pd", kp=1e12}', "--quiet",
+                      "--out", "{out}"), 5),
+]
 
 CASES = INVALID + VALID + DIVERGED
 
@@ -160,8 +174,8 @@ CASES = INVALID + VALID + DIVERGED
 def _invoke(case: Case, tmp_path: Path, capsys, monkeypatch) -> tuple[int, str, str, Path]:
     file = case.file(tmp_path) if callable(case.file) else case.file
     out = tmp_path / "out"
-    fill = lambda a: a.replace("{file}", str(file)).replace("{out}", str(out)) if isinstance(a, str) else a  # noqa: E731
-    argv = [fill(a) for a in case.argv]
+    argv = [a.replace("{file}", str(file)).replace("{out}", str(out)) if isinstance(a, str) else a
+            for a in case.argv]
     monkeypatch.chdir(tmp_path)  # a default output folder would be tmp_path/runs
     if case.subprocess:
         proc = subprocess.run([sys.executable, "-m", "blf_mujoco", *argv], capture_output=True,

@@ -10,7 +10,7 @@ import pytest
 
 from blf_mujoco import runner, scenario
 from blf_mujoco.errors import ScenarioError
-from blf_mujoco.reference import Reference, register_reference, reference_kinds
+from blf_mujoco.reference import Reference, reference_kinds, register_reference
 from blf_mujoco.schema import PerJoint, StrictModel
 
 _TIMING = {"wall_time_s", "realtime_factor", "engine", "nn_time_share"}

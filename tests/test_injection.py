@@ -5,7 +5,7 @@ import pytest
 
 from blf_mujoco import runner, scenario
 from blf_mujoco.errors import ScenarioError
-from blf_mujoco.injection import StepDist, WhiteDist, ImpulseDist, PeriodicDist, disturbance_series
+from blf_mujoco.injection import ImpulseDist, PeriodicDist, StepDist, WhiteDist, disturbance_series
 
 
 def _setup(root, overrides, name="paper_one_link_corrected"):

@@ -300,7 +300,6 @@ def test_plant_true_f_matches_bindings(model):
 
 def test_plant_step_is_bit_identical_to_bindings(model):
     m = model
-    n = m.nu
     rng = np.random.default_rng(SEED + 2)
     lo = m.actuator_ctrlrange[:, 0].copy()
     hi = m.actuator_ctrlrange[:, 1].copy()

@@ -4,8 +4,8 @@ where they must be."""
 import numpy as np
 import pytest
 
-from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.approximators.layouts import grid_centers
+from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.approximators.rbf import GaussianRBF
 from blf_mujoco.experiments import neurons
 

@@ -1,11 +1,10 @@
 """Scenario validation: every bad input is one line naming the file and key, exit 2, nothing written."""
 
 import subprocess
-
-import numpy as np
 import sys
 import tomllib
 
+import numpy as np
 import pytest
 
 from blf_mujoco import cli, runner, scenario

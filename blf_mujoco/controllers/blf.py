@@ -51,6 +51,7 @@ from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.reference import RefSample
 from blf_mujoco.schema import PositiveFloat, PosPerJoint, StrictModel
 
+
 class BLFController(Controller):
     """The BLF law for n joints; per-step arithmetic in :mod:`blf_mujoco.kernels`."""
 

@@ -40,8 +40,8 @@ import numpy as np  # noqa: E402
 
 from blf_mujoco import models, runner, scenario  # noqa: E402
 from blf_mujoco.approximators.layouts import grid_centers  # noqa: E402
-from blf_mujoco.scenario import SCENARIOS_DIR  # noqa: E402
 from blf_mujoco.plant import NominalModel  # noqa: E402
+from blf_mujoco.scenario import SCENARIOS_DIR  # noqa: E402
 
 SCENARIOS = ["paper_one_link_corrected", "two_link_sine"]
 
@@ -136,8 +136,8 @@ def capacity(name: str, quick: bool, rng: np.random.Generator) -> dict:
             h = 2.0 / (p - 1)
             best = None
             for ratio in (LWNN_RADII if net == "lwnn" else RBF_WIDTHS):
-                feats = ((lambda x: lwnn_features(x, c, ratio * h)) if net == "lwnn"
-                         else (lambda x: rbf_features(x, c, ratio * h)))
+                feats = ((lambda x, c=c, w=ratio * h: lwnn_features(x, c, w)) if net == "lwnn"
+                         else (lambda x, c=c, w=ratio * h: rbf_features(x, c, w)))
                 Fv = feats(sets["val"][0])
                 for ridge, theta in zip(RIDGES, fit(feats(sets["train"][0]), sets["train"][1], RIDGES)):
                     val = float(np.max(nrmse(sets["val"][1], Fv @ theta)))
