@@ -175,10 +175,16 @@ def cmd_check(args) -> int:
 def cmd_reproduce(args) -> int:
     from blf_mujoco import reproduce
 
-    for name in args.pages.split(","):
+    names = args.pages.split(",")
+    for name in names:  # every name checked before any page is written
         if name not in reproduce.PAGES:
             raise ScenarioError("--pages", name, f"unknown page; known: {', '.join(reproduce.PAGES)}")
-        print(f"wrote {reproduce.PAGES[name](Path(args.docs))}")
+    from blf_mujoco import outputs
+
+    docs = outputs.check_output_path(Path(args.docs), "--docs", "reproduce", folder=True)
+    docs.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        print(f"wrote {reproduce.PAGES[name](docs)}")
     return 0
 
 

@@ -108,6 +108,8 @@ def test_arm_keeps_every_constraint_and_learns(root, name):
     res, r = runner.run_scenario(scn, None)
     m = r.metrics
     assert m["status"] == "ok", m["stop_reason"]
+    for c, v in m["violations"].items():
+        assert v == [0] * res.n, c
     assert m["engine"] == "compiled"
     per = [np.sqrt(np.mean(np.square(v))) for v in m["rms_e1_by_period"]]
     assert len(per) == 3
@@ -117,13 +119,46 @@ def test_arm_keeps_every_constraint_and_learns(root, name):
     assert 1 <= m["neurons"] <= 200
 
 
-@pytest.mark.parametrize("name", ["panda_sine", "ur5_sine"])
-def test_the_nn_beats_the_no_nn_ablation_on_real_arms(root, name):
+def _agg(per_joint) -> float:
+    """One figure for all joints: the root mean square over the joints (as docs/arms.md)."""
+    return float(np.sqrt(np.mean(np.square(per_joint))))
+
+
+#: The status of the no-NN ablation (f_hat = 0, same gains) of each arm scenario over its full
+#: horizon, as docs/arms.md reports it: the Panda and the xArm7 breach a barrier within the first
+#: second, the UR5 holds but tracks much worse.
+ABLATION_STATUS = {"panda_sine": "breached", "ur5_sine": "ok", "xarm7_sine": "breached"}
+
+
+@pytest.mark.parametrize("name,no_nn_status", ABLATION_STATUS.items(), ids=list(ABLATION_STATUS))
+def test_the_nn_beats_the_no_nn_ablation_on_real_arms(root, name, no_nn_status):
     path = root / "blf_mujoco" / "scenarios" / f"{name}.toml"
-    _, with_nn = runner.run_scenario(scenario.load(path), None)
+    res, with_nn = runner.run_scenario(scenario.load(path), None)
     _, no_nn = runner.run_scenario(scenario.load(path, ['controller.approximator={kind="none"}']), None)
-    if no_nn.metrics["status"] == "ok":
+    m, m0 = with_nn.metrics, no_nn.metrics
+
+    # With the NN, whatever the ablation did: the whole horizon, inside every constraint and
+    # barrier, never near one (a margin under 0.05 counts as near-active, docs/outputs.md), and
+    # tracking to well inside the barrier k1.
+    assert m["status"] == "ok" and m["stop_reason"] is None, m["stop_reason"]
+    assert m["steps"] == res.steps and m["t_end"] == pytest.approx(res.cfg.sim.t_end, abs=res.control_dt)
+    for c, v in m["violations"].items():
+        assert v == [0] * res.n, c
+    for c in ("q", "qd", "tau"):
+        assert min(m["min_margin"][c]) > 0.05, c
+    assert (np.asarray(m["max_abs_e1"]) < 0.5 * np.asarray(res.controller.k1)).all(), m["max_abs_e1"]
+    assert _agg(m["rms_e1_settled"]) < 0.01, m["rms_e1_settled"]
+    assert m["neurons"] >= 1
+
+    # Without it: the status docs/arms.md reports.
+    assert m0["status"] == no_nn_status, m0["stop_reason"]
+    # Over the time the ablation lasted, the NN tracked at least twice as well (rms e1 over joints).
+    lasted = with_nn.series["t"] <= no_nn.series["t"][-1]
+    assert _agg(with_nn.series["e1"][lasted]) < 0.5 * _agg(no_nn.series["e1"])
+    if no_nn_status == "ok":
         assert with_nn.metrics["rms_e1"][0] < no_nn.metrics["rms_e1"][0]
         assert np.mean(with_nn.metrics["rms_e1"]) < 0.3 * np.mean(no_nn.metrics["rms_e1"])
-    else:  # without the NN the barrier gives way
-        assert no_nn.metrics["status"] == "breached"
+    else:  # without the NN a barrier gives way early, at an error the NN never comes near
+        assert m0["t_end"] < 0.25 * m["t_end"] and m0["steps"] < m0["steps_planned"]
+        assert sum(sum(m0["violations"][c]) for c in ("e1", "e2", "e3")) >= 1, m0["violations"]
+        assert max(m["max_abs_e1"]) < 0.5 * max(m0["max_abs_e1"])

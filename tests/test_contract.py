@@ -1,12 +1,35 @@
-"""Contract tests over every scenario in scenarios/: it validates, builds, runs briefly, writes outputs."""
+"""Contract tests over every scenario in scenarios/: it validates, builds, runs briefly, writes outputs.
+
+Each shipped scenario runs for SHORT (0.6 s, settled from 0.3 s) into a fresh folder. What a user
+relies on: the status that short run ends with (``SHORT_STATUS``, found by running them; a new
+scenario must add its own), an ``ok`` run inside every constraint, a run folder with exactly the
+documented files, ``steps`` rows in the time series, and a resolved ``scenario.toml`` that reruns
+to the same metrics and series.
+"""
 
 import json
 
 import numpy as np
 import pytest
-
-from blf_mujoco import runner, scenario
 from conftest import SCENARIOS
+
+from blf_mujoco import metrics, runner, scenario
+
+SHORT = ["sim.t_end=0.6", "metrics.settle_time=0.3"]
+
+#: The status of each shipped scenario's SHORT run. All of them hold their constraints over the
+#: first 0.6 s; a scenario that stops doing so (or a status computed wrongly) fails here.
+SHORT_STATUS = {
+    "panda_model_error": "ok",
+    "panda_sine": "ok",
+    "paper_one_link": "ok",
+    "paper_one_link_corrected": "ok",
+    "paper_one_link_stress": "ok",
+    "serial_arm4_sine": "ok",
+    "two_link_sine": "ok",
+    "ur5_sine": "ok",
+    "xarm7_sine": "ok",
+}
 
 REQUIRED_METRICS = [
     "status", "t_end", "settle_time", "rms_e1", "rms_e1_settled", "max_abs_e1", "max_abs_q",
@@ -14,28 +37,62 @@ REQUIRED_METRICS = [
     "wall_time_s",
 ]
 CONSTRAINTS = ["q", "qd", "tau"]
+#: What a run folder holds (docs/outputs.md): nothing else, nothing less.
+RUN_FILES = {"metrics.json", "scenario.toml", "timeseries.npz",
+             "fig1a_errors.png", "fig1b_states.png", "fig1c_f_tilde.png"}
+#: Metrics that measure the machine, not the run: they differ between two identical runs.
+TIMING = {"wall_time_s", "realtime_factor", "nn_time_share"}
+
+
+def test_every_shipped_scenario_has_an_expected_short_status():
+    assert sorted(SHORT_STATUS) == [p.stem for p in SCENARIOS]
+    assert sorted(SHORT_STATUS) == [s for s in scenario.shipped_scenarios() if not s.startswith("sweeps/")]
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_scenario_runs_and_writes_its_outputs(tmp_path, path):
-    scn = scenario.load(path, ["sim.t_end=0.6", "metrics.settle_time=0.3"])
-    res, result = runner.run_scenario(scn, tmp_path)
-    for name in ("metrics.json", "timeseries.npz", "scenario.toml"):
-        assert (tmp_path / name).is_file()
-    m = json.loads((tmp_path / "metrics.json").read_text())
+    out = tmp_path / "run"
+    scn = scenario.load(path, SHORT)
+    res, result = runner.run_scenario(scn, out)
+
+    # The folder, whole: exactly the documented files, and no staging folder left beside it.
+    assert {p.name for p in out.iterdir()} == RUN_FILES
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+
+    m = json.loads((out / "metrics.json").read_text())
     for key in REQUIRED_METRICS:
         assert key in m, key
     for c in CONSTRAINTS:
         assert len(m["violations"][c]) == res.n and len(m["min_margin"][c]) == res.n
-    assert m["status"] in ("ok", "breached", "diverged")
-    assert m["steps"] == res.steps
-    ts = np.load(tmp_path / "timeseries.npz")
-    for col in ("t", "q", "qd", "yd", "yd_dot", "yd_ddot", "tau_cmd", "tau", "f"):
-        assert ts[col].shape[0] == m["steps"]
-    # The resolved scenario reproduces the run exactly.
-    again = scenario.load(tmp_path / "scenario.toml")
-    _, r2 = runner.run_scenario(again, None)
-    np.testing.assert_array_equal(r2.series["q"], result.series["q"])
+
+    # The status this short run is known to end with.
+    assert m["status"] == SHORT_STATUS[path.stem], m["stop_reason"]
+    assert result.status == m["status"]
+    if m["status"] == "ok":
+        assert m["stop_reason"] is None
+        for c in CONSTRAINTS:
+            assert m["violations"][c] == [0] * res.n, c
+            assert min(m["min_margin"][c]) > 0, c
+        assert m["steps"] == m["steps_planned"] == res.steps  # the whole horizon ran
+        assert m["t_end"] == pytest.approx(0.6, abs=res.control_dt)
+        assert m["mujoco_warnings"] == {}
+
+    # steps is the number of rows of every column of timeseries.npz.
+    ts = np.load(out / "timeseries.npz")
+    assert ts["t"].shape == (m["steps"],)
+    for col in ("q", "qd", "yd", "yd_dot", "yd_ddot", "tau_cmd", "tau", "f"):
+        assert ts[col].shape == (m["steps"], res.n), col
+    np.testing.assert_allclose(ts["t"][-1] + res.control_dt, m["t_end"], atol=1e-9)
+
+    # The resolved scenario.toml reloads to the same scenario and reruns to the same metrics and series.
+    again = scenario.load(out / "scenario.toml")
+    res2, r2 = runner.run_scenario(again, None)
+    assert res2.to_dict() == res.to_dict()
+    m2 = json.loads(json.dumps(metrics.jsonable(r2.metrics)))
+    assert {k: v for k, v in m2.items() if k not in TIMING} == {k: v for k, v in m.items() if k not in TIMING}
+    for col in ts.files:
+        if col != "joint_names":
+            np.testing.assert_array_equal(r2.series[col], ts[col], err_msg=col)
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
