@@ -251,7 +251,9 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     tuple argument in every step costs about 1 us on a 7-DOF arm).
     """
     qpos, qvel, qacc, ctrl, applied_force = P.qpos, P.qvel, P.qacc, P.ctrl, P.actuator_force
-    dist = I.dist
+    pm, pd, passive, bias, rhs, lo, hi, substeps = P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, P.lo, P.hi, P.substeps
+    qfrc_applied = P.qfrc_applied
+    dist, ring = I.dist, I.ring
     qm, qdm, tau, tau_applied, tau_mj, f = L[_QM], L[_QDM], L[_TAU_CMD], L[_TAU_APPLIED], L[_TAU], L[_F]
     yd, yd_dot, yd_ddot = L[_YD], L[_YD_DOT], L[_YD_DDOT]
     # The BLF law (controllers/blf.py; eqs. 6-19) and its NN (approximators/lwnn.py; eqs. 21-30).
@@ -308,14 +310,14 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 tau[i] = math.nan
                 tau_applied[i] = math.nan
                 tau_mj[i] = math.nan
-            kernels.plant_true_f(P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, f)
+            kernels.plant_true_f(pm, pd, passive, bias, rhs, f)
             _record(r, t, buf, L, C, counts)
             return k + 1, code
         # 3. actuate
-        kernels.delay(I.ring, k, tau, tau_applied)
-        kernels.plant_true_f(P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, f)
+        kernels.delay(ring, k, tau, tau_applied)
+        kernels.plant_true_f(pm, pd, passive, bias, rhs, f)
         # 5. step
-        kernels.plant_step(P.m, P.d, ctrl, tau_applied, P.lo, P.hi, P.substeps, P.qfrc_applied, dist[r])
+        kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist[r])
         rejected = False
         for i in range(n):
             tau_mj[i] = applied_force[i]
