@@ -25,7 +25,7 @@ A policy that is a controller of this package (:class:`ControllerPolicy`) attach
 task, so that its own signals (e1, e2, e3, f_hat, ...) and barriers are recorded and scored as
 well: the metrics then equal those of ``blf-mujoco run`` for the same scenario.
 
-    env = build_environment("scenarios/paper_one_link.toml")
+    env = build_environment("paper_one_link")   # a shipped scenario by name, or a path
     policy = ControllerPolicy(env)          # the scenario's controller, fed from observations
     dm_control.viewer.launch(env, policy=policy)
     ...

@@ -52,7 +52,7 @@ from blf_mujoco.approximators import get_approximator
 from blf_mujoco.schema import validate_table
 
 #: omega dt above this is flagged. docs/errata.md#o1 saw the loop go unstable as omega dt -> 1;
-#: scenarios/two_link_sine.toml went unstable at omega dt = 0.21 (2 kHz) and ran at 0.11 (4 kHz).
+#: two_link_sine went unstable at omega dt = 0.21 (2 kHz) and ran at 0.11 (4 kHz).
 OMEGA_DT_WARN = 0.15
 
 _CONSTRAINTS = ("q", "qd", "tau")

@@ -214,7 +214,8 @@ class Observer:
 
     ``__call__(k, t, setup)`` runs after control period k has been applied, i.e. with the plant at
     time t = (k + 1) dt. Observers must not change the plant or the controller. ``close()`` is
-    called once when the run ends, however it ends.
+    called once when the run ends (ok, breached, diverged or rejected); ``abort()``, where an
+    observer defines it, instead when the run raised (then it should leave nothing behind).
     """
 
     every: int = 1

@@ -81,7 +81,7 @@ def main(docs: Path) -> Path:
         "",
     ]
     for name, m in results.items():
-        lines.append(f"- `scenarios/{name}.toml`: {m['_description']}")
+        lines.append(f"- `{name}`: {m['_description']}")
     lines += [
         "",
         "Both use the paper's plant (44), reference, initial state, constraints, gains and NN layout, with",
@@ -311,7 +311,7 @@ def models_page(docs: Path) -> Path:
         "given; a user who wants plausible robot inertias edits a copy of the URDF.",
         "",
         "xArm7: the URDF gives joint damping 10/10/5/5/5/2/2 N m s/rad and no rotor inertia, so joint 7",
-        "(1e-4 kg m^2) has a 50 us time constant; `scenarios/xarm7_sine.toml` adds 0.01 kg m^2 armature.",
+        "(1e-4 kg m^2) has a 50 us time constant; `xarm7_sine` adds 0.01 kg m^2 armature.",
     ]
     out = Path(docs) / "models.md"
     out.write_text("\n".join(lines))
@@ -320,7 +320,7 @@ def models_page(docs: Path) -> Path:
 
 # ------------------------------------------------------------------------------ robustness page
 #: One injection at a time on the corrected one-link scenario, then all of them
-#: (scenarios/paper_one_link_stress.toml).
+#: (paper_one_link_stress).
 INJECTIONS = [
     ("none", []),
     ("plant 10 % heavier, +0.2 N m s/rad damping, 0.1 N m Coulomb friction",
@@ -352,7 +352,7 @@ def robustness_page(docs: Path, runs_dir: Path = Path("runs") / "sweeps") -> Pat
         rows.append((label, r.metrics))
     res, r = runner.run_scenario(scenario.load(scen / "paper_one_link_stress.toml"), None)
     plots.fig1(r.series, res, _figdir(docs, "paper_one_link_stress"))
-    rows.append(("all of the above at once (`scenarios/paper_one_link_stress.toml`)", r.metrics))
+    rows.append(("all of the above at once (`paper_one_link_stress`)", r.metrics))
     sweep_file = scen / "sweeps" / f"{SWEEP}.toml"
     summary = sweep.run_sweep(sweep_file, runs_dir / SWEEP, progress=False)
     lines = [
@@ -364,7 +364,7 @@ def robustness_page(docs: Path, runs_dir: Path = Path("runs") / "sweeps") -> Pat
         "",
         "## One injection at a time",
         "",
-        "`scenarios/paper_one_link_corrected.toml` with each injection alone (the `--set` overrides are in",
+        "`paper_one_link_corrected` with each injection alone (the `--set` overrides are in",
         "`INJECTIONS` in the source), then all of them together. Violations count control steps; the",
         "torque constraint counts the commanded torque, which MuJoCo clamps to tau_d.",
         "",
@@ -380,12 +380,12 @@ def robustness_page(docs: Path, runs_dir: Path = Path("runs") / "sweeps") -> Pat
     fr = summary["failure_rate"]
     lines += [
         "",
-        f"## {summary['runs']} random initial states in D (`scenarios/sweeps/{SWEEP}.toml`)",
+        f"## {summary['runs']} random initial states in D (`sweeps/{SWEEP}`)",
         "",
         "The paper's one-link scenario as published, with q(0), q'(0) drawn uniformly in",
         "D = {abs(q) <= 1, abs(q') <= 1}, each run over 10 pi s. Command:",
         "",
-        f"    blf-mujoco sweep scenarios/sweeps/{SWEEP}.toml",
+        f"    blf-mujoco sweep sweeps/{SWEEP}",
         "",
         "Draws whose initial errors lie outside the barriers (abs(e1(0)) >= k1 or abs(e2(0)) >= k2) are",
         "*invalid*: the BLF law is not defined there, so the theorem's 'any X(0) in D' really means the",

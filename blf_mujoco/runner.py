@@ -88,6 +88,7 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
     lp = loop.Loop(setup, control, recorder_factory(setup, sink, not stream_any))
     lp.compile()  # first use in a process: outside the timed loop
     wall0 = time.perf_counter()
+    failed = True
     try:
         while not lp.done:
             k = lp.k
@@ -101,9 +102,10 @@ def simulate(setup: Setup, progress: Callable[[int], None] | None = None,
                     obs(lp.k - 1, lp.k * dt, setup)
             if progress is not None:
                 progress(lp.k)
-    finally:
+        failed = False
+    finally:  # close() when the run ended (ok, breached, diverged, rejected); abort() when it raised
         for obs in observers:
-            obs.close()
+            (getattr(obs, "abort", obs.close) if failed else obs.close)()
     lp.finish()
     wall = time.perf_counter() - wall0
     result = finish(setup, lp, wall, setup.controller)

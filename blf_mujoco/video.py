@@ -518,8 +518,10 @@ class Mp4Writer:
             raise VideoUnavailable(f"this PyAV build (av {av.__version__}) has no H.264 encoder")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        # Written beside its place and renamed over it when finished: whole or absent.
+        self._tmp = self.path.with_name(f".{self.path.stem}.tmp-{os.getpid()}-{id(self):x}.mp4")
         try:
-            self._container = av.open(str(self.path), mode="w", format="mp4")
+            self._container = av.open(str(self._tmp), mode="w", format="mp4")
         except Exception as exc:  # noqa: BLE001
             raise VideoUnavailable(f"cannot write {self.path}: {_one_line(exc)}") from None
         self._stream = self._container.add_stream(codec, rate=rate)
@@ -539,14 +541,28 @@ class Mp4Writer:
         self.frames += 1
 
     def close(self) -> None:
+        """Finish the file and put it in place."""
         if self._container is None:
             return
         try:
             for packet in self._stream.encode():
                 self._container.mux(packet)
-        finally:
             self._container.close()
             self._container = None
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+
+    def abort(self) -> None:
+        """Drop the unfinished file (the run failed)."""
+        if self._container is not None:
+            try:
+                self._container.close()
+            except Exception:  # noqa: BLE001 - the file is dropped anyway
+                pass
+            self._container = None
+        self._tmp.unlink(missing_ok=True)
 
 
 # ------------------------------------------------------------------------------- observer
@@ -606,6 +622,16 @@ class VideoRecorder(Observer):
         self._closed = True
         try:
             self.writer.close()
+        finally:
+            self.frames.close()
+
+    def abort(self) -> None:
+        """The run failed: no video is left behind."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.writer.abort()
         finally:
             self.frames.close()
 

@@ -87,3 +87,24 @@ def test_compare_writes_its_folder_whole(tmp_path):
     assert cli.main(args) == 0
     assert "stale.txt" not in _files(out) and {"compare.md", "compare.csv", "pd", "blf_none"} <= set(_files(out))
     assert _files(tmp_path) == ["cmp"]
+
+
+def test_a_video_is_whole_or_absent(tmp_path):
+    from blf_mujoco import video
+
+    try:
+        video.select_backend()
+    except Exception as exc:  # noqa: BLE001 - no headless OpenGL here
+        pytest.skip(f"no offscreen rendering: {exc}")
+    clip = tmp_path / "clip.mp4"
+    assert cli.main(["run", "paper_one_link", *SHORT, "--quiet", "--out", str(tmp_path / "run"),
+                     "--video", str(clip), "--size", "320x240", "--fps", "10"]) == 0
+    assert clip.stat().st_size > 0 and _files(tmp_path) == ["clip.mp4", "run"]
+    # A run that raises midway leaves no video (and no temporary file) behind.
+    res = scenario.resolve(scenario.load("paper_one_link", ["sim.t_end=1", "metrics.settle_time=0.1", "video.enabled=true",
+                                                            f"video.file={json.dumps(str(tmp_path / 'broken.mp4'))}",
+                                                            "video.width=320", "video.height=240", "video.fps=10"]))
+    setup = runner.build(res)
+    with pytest.raises(RuntimeError, match="observer failed"):
+        runner.simulate(setup, observers=(video.recorder_for(setup, None), _Boom()))
+    assert _files(tmp_path) == ["clip.mp4", "run"]

@@ -5,8 +5,8 @@ network for the same accuracy on f (the paper's claim in sect. 1)?
 
 writes ``DIR/neurons.md`` (default ``docs``) and its figures in ``DIR/figures/neurons/``; every
 number on the page comes from this run. Two arms: the one-link arm of sect. 4
-(``scenarios/paper_one_link_corrected.toml``) and the planar two-link arm
-(``scenarios/two_link_sine.toml``).
+(``paper_one_link_corrected``) and the planar two-link arm
+(``two_link_sine``).
 
 Part 1, capacity. The true f(X) = M^-1 (passive - bias) of the plant's exact model on the
 constraint box D (X = [q, q'], uniform samples), each network on a full grid of p^(2n) centres
@@ -260,8 +260,8 @@ def page(cap, loop, figs, wall, quick) -> str:
         "models are used to reach the desired approximation accuracy. Thus, fewer neurons are needed to",
         "approximate smooth functions in the desired accuracy compared with other NNs.\" Tested here against",
         "the standard network of BLF-NN manipulator designs, a Gaussian RBF network (He, Chen & Yin 2016),",
-        "on the one-link arm of sect. 4 (`scenarios/paper_one_link_corrected.toml`, f(q, q') on",
-        "[-1, 1] x [-1, 1]) and the planar two-link arm (`scenarios/two_link_sine.toml`, 4 inputs).",
+        "on the one-link arm of sect. 4 (`paper_one_link_corrected`, f(q, q') on",
+        "[-1, 1] x [-1, 1]) and the planar two-link arm (`two_link_sine`, 4 inputs).",
         "",
         "## 1. Capacity: the best fit with N neurons",
         "",
