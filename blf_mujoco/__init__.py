@@ -2,21 +2,68 @@
 
 The controller is that of Wang, Sun, Pan & Yu, "Adaptive Neural Network Control for Constrained
 Robot Manipulators" (ISNN 2017): backstepping with barrier Lyapunov functions on e1, e2, e3 and a
-locally weighted NN that learns f(q, q') online. Equation numbers in docstrings are the paper's.
+locally weighted NN that learns f(q, q') online. Equation numbers in docstrings are the paper's;
+its errata are in docs/errata.md.
+
+Scripting experiments::
+
+    import blf_mujoco
+    r = blf_mujoco.run("paper_one_link", overrides=["controller.c_theta=10.0"])
+    r.status, r.metrics["rms_e1_settled"], r.series["e1"]
 
 Layout (one module per concept):
+    scenario      strict TOML scenario loading and validation; shipped scenarios in ``scenarios/``
+    build         a resolved scenario -> plant, nominal model, reference, controller (a Setup)
+    loop          the control step, written once, compiled; its driver
+    recording     blocks of rows -> online metrics, series (memory or disk), the Observer interface
+    outputs       the run folder, whole or absent
+    runner        simulate, score, write: the API the CLI, compare and sweeps call
     models        MJCF model registry (files in ``models/``), specs compiled for plant and nominal model
     plant         the MuJoCo plant wrapper (the only place that reads ground truth) and the
                   controller's own nominal model
-    reference     reference trajectories with analytic derivatives
+    reference     reference kinds (a registry), evaluated in blocks
+    injection     disturbances, sensor noise, model error, payload events
     constraints   box constraints in the sign rule g(x) <= 0, violation counts and margins
     approximators function approximators for f (the locally weighted NN of sect. 3.2)
     controllers   controllers behind one small interface and a registry (the BLF law of (6)-(19))
-    scenario      strict TOML scenario loading and validation
-    runner        the closed loop, recording and output files
-    metrics       metrics computed from the recorded time series
+    kernels       per-step arithmetic and MuJoCo's C functions for numba
+    metrics       metrics accumulated online over every control period
     plots         the paper's Fig. 1 panels
     cli           the ``blf-mujoco`` command
 """
 
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:  # pragma: no cover
+    from blf_mujoco.runner import RunResult
+
+
+def run(scenario, overrides: list[str] | None = None, out: str | Path | None = None) -> RunResult:
+    """Run one scenario and return its :class:`~blf_mujoco.runner.RunResult`: ``status``,
+    ``stop_reason``, ``metrics`` (docs/outputs.md) and ``series`` (the time-series columns).
+
+    ``scenario``: a path to a TOML file, a shipped scenario's name (``"paper_one_link"``), or a
+    dict with the tables of a scenario file. ``overrides``: ``dotted.key=value`` strings, as
+    ``blf-mujoco run --set``. ``out``: write the run folder there (whole: staged and renamed into
+    place), as ``blf-mujoco run --out``; None writes nothing.
+
+    Invalid input raises :class:`blf_mujoco.errors.ScenarioError` (its message is the one line the
+    CLI prints) before anything is run or written.
+    """
+    from blf_mujoco import runner
+    from blf_mujoco import scenario as scenario_mod
+
+    if isinstance(scenario, dict):
+        scn = scenario_mod.load_table(scenario, overrides, "<dict>")
+    elif isinstance(scenario, scenario_mod.Scenario):
+        if overrides:
+            raise ValueError("overrides apply to a path, a name or a dict, not to a loaded Scenario")
+        scn = scenario
+    else:
+        scn = scenario_mod.load(scenario, overrides)
+    return runner.run_scenario(scn, Path(out) if out is not None else None)[1]

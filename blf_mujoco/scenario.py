@@ -310,7 +310,15 @@ def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
     """Read, override and validate a scenario file, or a shipped scenario by name (phase 1)."""
     path = locate(path)
     source = printable(str(path))  # written into outputs (``# resolved from ...``): one clean line
-    table = read_toml(path, source)
+    return load_table(read_toml(path, source), overrides, source)
+
+
+def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenario:
+    """Apply ``--set`` style overrides to a scenario's tables (a copy) and validate them; ``source``
+    names them in errors (a file path, or e.g. ``<dict>``)."""
+    import copy
+
+    table = copy.deepcopy(table)
     parsed = []
     with_set = f"{source} (with --set {' '.join(_show(o) for o in overrides)})" if overrides else source
     for o in overrides or []:
