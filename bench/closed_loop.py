@@ -7,14 +7,17 @@ repeated, it times:
 
   bare, Python loop     ``mujoco.mj_step(m, d)`` in a Python for-loop, constant ctrl
   bare, compiled loop   the same mj_step called from a numba loop (MuJoCo's own cost)
-  closed loop, compiled the runner's compiled engine: BLF law + NN + plant step + recording
-  closed loop, Python   the runner's Python engine (same kernels, Python between them)
+  closed loop, compiled the one loop (blf_mujoco/loop.py) with the BLF law + NN compiled in it:
+                        observe, control, actuate, score, step, record, check, and the recording
+                        of each block (online metrics, the kept rows)
+  closed loop, Python   the same loop with the controller called back into Python each step
+                        (sim.engine = "python": the way every other controller runs)
 
 and the NN's share of the compiled loop's time (``nn_time_share`` of the run's metrics: the NN's
 evaluate and update are timed inside the compiled loop with the monotonic clock).
 
 and prints the median microseconds per control step, the ratio closed/bare (the target is
-<= 2 for Panda at 1 kHz with the online NN, against the Python-loop mj_step a user would write)
+<= 1.5 for Panda at 1 kHz with the online NN, against the Python-loop mj_step a user would write)
 and the real-time factor. Control and physics run at 1 kHz in all three (the kHz column).
 """
 

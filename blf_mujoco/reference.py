@@ -167,3 +167,443 @@ def _build_sinusoid(p: SinusoidRefCfg, n: int) -> Reference:
 @register_reference("setpoint", SetpointRefCfg, "constant y_d = value")
 def _build_setpoint(p: SetpointRefCfg, n: int) -> Reference:
     return Setpoint(p.value)
+
+
+# ----------------------------------------------------------------- checks against the box (all kinds)
+#: Sampling step (s) of :meth:`Reference.check` and :meth:`Reference.peak_acceleration`.
+CHECK_DT = 1e-3
+
+
+def _check_dense(ref: Reference, t_end: float, dt: float):
+    """Yield (t, yd, yd_dot, yd_ddot) blocks sampled every ``dt`` over [0, t_end] (t_end included)."""
+    steps = int(np.floor(t_end / dt + 1e-9)) + 1
+    block = 4096
+    bufs = [np.zeros((block, ref.n)) for _ in range(3)]
+    for k0 in range(0, steps, block):
+        b = min(block, steps - k0)
+        views = [x[:b] for x in bufs]
+        ref.fill(k0, dt, *views)
+        yield (k0 + np.arange(b)) * dt, *views
+    if (steps - 1) * dt < t_end:  # the end itself
+        views = [np.zeros((1, ref.n)) for _ in range(3)]
+        s = ref.sample(float(t_end), RefSample(ref.n))
+        views[0][0], views[1][0], views[2][0] = s.yd, s.yd_dot, s.yd_ddot
+        yield np.array([float(t_end)]), *views
+
+
+def _reference_check(self: Reference, t_end: float, q_center, b1, b2, dt: float = CHECK_DT) -> list[tuple[str, str]]:
+    """Problems of y_d over [0, t_end], sampled every ``dt`` (1 ms): ``(key, message)`` for each
+    joint whose y_d leaves the position box abs(y_d - q_center) <= b1 or whose y_d' exceeds the
+    velocity bound b2 (an empty list: none). The key is the reference's own
+    (:attr:`check_key`, e.g. ``reference.q`` for waypoints)."""
+    n = self.n
+    q_center = np.broadcast_to(np.asarray(q_center, float), (n,))
+    b1 = np.broadcast_to(np.asarray(b1, float), (n,))
+    b2 = np.broadcast_to(np.asarray(b2, float), (n,))
+    worst_q, worst_v = np.full(n, -np.inf), np.full(n, -np.inf)
+    at_q, at_v = np.zeros(n), np.zeros(n)
+    for t, yd, yd_dot, _ in _check_dense(self, t_end, dt):
+        dq = np.abs(yd - q_center)
+        dv = np.abs(yd_dot)
+        for arr, worst, at in ((dq, worst_q, at_q), (dv, worst_v, at_v)):
+            i = np.argmax(arr, axis=0)
+            m = arr[i, np.arange(n)]
+            better = m > worst
+            worst[better], at[better] = m[better], t[i][better]
+    problems = []
+    key = getattr(self, "check_key", "reference")
+    for j in range(n):
+        if not worst_q[j] <= b1[j]:
+            problems.append((key, f"y_d[{j}] leaves the position box: abs(y_d - q_center) reaches "
+                                  f"{worst_q[j]:.4g} > b1 = {b1[j]:.4g} rad at t = {at_q[j]:.4g} s"))
+    for j in range(n):
+        if not worst_v[j] <= b2[j]:
+            problems.append((key, f"y_d'[{j}] exceeds the velocity bound: abs(y_d') reaches "
+                                  f"{worst_v[j]:.4g} > b2 = {b2[j]:.4g} rad/s at t = {at_v[j]:.4g} s"))
+    return problems
+
+
+def _reference_peak_acceleration(self: Reference, t_end: float, dt: float = CHECK_DT) -> np.ndarray:
+    """max abs(y_d'') per joint (rad/s^2) over [0, t_end], sampled every ``dt`` (for reporting)."""
+    peak = np.zeros(self.n)
+    for _, _, _, yd_ddot in _check_dense(self, t_end, dt):
+        peak = np.maximum(peak, np.abs(yd_ddot).max(axis=0))
+    return peak
+
+
+Reference.check = _reference_check
+Reference.peak_acceleration = _reference_peak_acceleration
+Reference.check_key = "reference"
+
+
+def _times(k0: int, dt: float, rows: int) -> np.ndarray:
+    """t = (k0 + i) dt, i = 0 .. rows - 1: the loop's instants, one product per row."""
+    return (k0 + np.arange(rows)) * dt
+
+
+def _common_period(omegas: np.ndarray) -> float | None:
+    """The common period of sinusoids of angular frequencies ``omegas`` (0 ones ignored) if their
+    ratios are rational with small denominators, else None."""
+    from fractions import Fraction
+    from math import lcm
+
+    w = np.unique(np.abs(omegas[omegas != 0]))
+    if w.size == 0:
+        return None
+    w0 = float(w[0])
+    den = 1
+    for wi in w:
+        r = float(wi) / w0
+        f = Fraction(r).limit_denominator(64)
+        if abs(r - float(f)) > 1e-9 * r:
+            return None
+        den = lcm(den, f.denominator)
+    return float(2 * np.pi * den / w0)
+
+
+# ------------------------------------------------------------------------------------- multisine
+class Multisine(Reference):
+    """y_d,i(t) = offset_i + sum_j a_ij sin(w_ij t + phi_ij): ``amplitudes``, ``frequencies``
+    (rad/s), ``phases`` (rad) are (n, m) arrays; m terms per joint (a zero amplitude pads)."""
+
+    check_key = "reference.amplitudes"
+
+    def __init__(self, offset, amplitudes, frequencies, phases):
+        self.offset = np.asarray(offset, dtype=float)
+        self.a = np.asarray(amplitudes, dtype=float)
+        self.w = np.asarray(frequencies, dtype=float)
+        self.p = np.asarray(phases, dtype=float)
+        self.n = len(self.offset)
+        # Per term j, contiguous length-n rows: the block loop runs over terms in a fixed order.
+        self._terms = [(self.a[:, j].copy(), self.w[:, j].copy(), self.p[:, j].copy()) for j in range(self.a.shape[1])]
+        self._aw = [a * w for a, w, _ in self._terms]
+        self._aww = [a * w * w for a, w, _ in self._terms]
+
+    def _fill_times(self, t, yd, yd_dot, yd_ddot) -> None:
+        t = np.asarray(t, float)[:, None]
+        yd[:] = self.offset
+        yd_dot[:] = 0.0
+        yd_ddot[:] = 0.0
+        for (a, w, p), aw, aww in zip(self._terms, self._aw, self._aww):
+            ph = w * t + p
+            s, c = np.sin(ph), np.cos(ph)
+            yd += a * s
+            yd_dot += aw * c
+            yd_ddot -= aww * s
+
+    def fill(self, k0, dt, yd, yd_dot, yd_ddot) -> None:
+        self._fill_times(_times(k0, dt, yd.shape[0]), yd, yd_dot, yd_ddot)
+
+    def bounds(self):
+        return np.abs(self.offset) + np.abs(self.a).sum(axis=1), np.abs(self.a * self.w).sum(axis=1)
+
+    def period(self):
+        return _common_period(self.w[self.a != 0])
+
+
+# ------------------------------------------------------------------------------------- waypoints
+#: Minimum-jerk blend p(s) = 10 s^3 - 15 s^4 + 6 s^5 on s in [0, 1]: max p' = 15/8 (s = 1/2),
+#: max abs(p'') = 10 / sqrt(3) (s = 1/2 -+ sqrt(3)/6).
+_PEAK_P1 = 15.0 / 8.0
+_PEAK_P2 = 10.0 / np.sqrt(3.0)
+
+
+class Waypoints(Reference):
+    """Joint waypoints q_k at times t_k (t_0 = 0, increasing), joined by quintic (minimum-jerk)
+    segments that start and end at rest (zero y_d' and y_d'' at every waypoint); after the last
+    time y_d holds the last point, or, with ``loop``, the cycle repeats (period t_{K-1})."""
+
+    check_key = "reference.q"
+
+    def __init__(self, q, t, loop: bool = False):
+        self.q = np.asarray(q, dtype=float)  # (K, n) rad
+        self.t = np.asarray(t, dtype=float)  # (K,) s
+        self.loop = bool(loop)
+        self.n = self.q.shape[1]
+        self.cycle = float(self.t[-1])
+        self._h = np.diff(self.t)  # (K - 1,)
+        self._dq = np.diff(self.q, axis=0)  # (K - 1, n)
+
+    def _fill_times(self, t, yd, yd_dot, yd_ddot) -> None:
+        t = np.asarray(t, float)
+        if self.loop:
+            t = np.mod(t, self.cycle)
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self._h) - 1)
+        h = self._h[k][:, None]
+        s = np.clip((t - self.t[k])[:, None] / h, 0.0, 1.0)
+        s2 = s * s
+        p0 = s2 * s * (10.0 + s * (-15.0 + 6.0 * s))
+        p1 = s2 * (30.0 + s * (-60.0 + 30.0 * s)) / h
+        p2 = s * (60.0 + s * (-180.0 + 120.0 * s)) / (h * h)
+        dq = self._dq[k]
+        yd[:] = self.q[k] + dq * p0
+        yd_dot[:] = dq * p1
+        yd_ddot[:] = dq * p2
+
+    def fill(self, k0, dt, yd, yd_dot, yd_ddot) -> None:
+        self._fill_times(_times(k0, dt, yd.shape[0]), yd, yd_dot, yd_ddot)
+
+    def bounds(self):
+        # Each segment is monotone between its two points: the extremes of y_d are waypoints.
+        return np.abs(self.q).max(axis=0), (np.abs(self._dq) * _PEAK_P1 / self._h[:, None]).max(axis=0)
+
+    def peak_acceleration(self, t_end: float, dt: float = CHECK_DT) -> np.ndarray:
+        """max abs(y_d'') per joint over [0, t_end], exact (the segments that start before t_end)."""
+        starts = self.t[:-1]
+        used = np.ones(len(starts), bool) if self.loop and t_end >= self.cycle else starts < t_end
+        acc = np.abs(self._dq[used]) * _PEAK_P2 / self._h[used, None] ** 2
+        return acc.max(axis=0) if acc.size else np.zeros(self.n)
+
+    def period(self):
+        return self.cycle if self.loop else None
+
+
+# ------------------------------------------------------------------------------------- table
+def cubic_spline(t: np.ndarray, y: np.ndarray, boundary: str = "clamped") -> np.ndarray:
+    """Coefficients (4, K - 1, n) of the C2 cubic spline through (t_k, y_k): on [t_k, t_k+1],
+    y = c0 + c1 x + c2 x^2 + c3 x^3 with x = t - t_k. ``boundary``: ``"clamped"`` (y' = 0 at
+    both ends) or ``"natural"`` (y'' = 0 at both ends). Solved for the second derivatives
+    M_k by the Thomas algorithm (numpy; no scipy)."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    K = len(t)
+    h = np.diff(t)
+    slope = np.diff(y, axis=0) / h[:, None]
+    # Tridiagonal system sub_k M_{k-1} + diag_k M_k + sup_k M_{k+1} = rhs_k, k = 0 .. K-1.
+    sub, diag, sup = np.zeros(K), np.ones(K), np.zeros(K)
+    rhs = np.zeros_like(y)
+    sub[1:-1], diag[1:-1], sup[1:-1] = h[:-1], 2 * (h[:-1] + h[1:]), h[1:]
+    rhs[1:-1] = 6 * (slope[1:] - slope[:-1])
+    if boundary == "clamped":  # y'(t_0) = y'(t_K-1) = 0
+        diag[0], sup[0], rhs[0] = 2 * h[0], h[0], 6 * slope[0]
+        sub[-1], diag[-1], rhs[-1] = h[-1], 2 * h[-1], -6 * slope[-1]
+    elif boundary != "natural":
+        raise ValueError(f"unknown boundary {boundary!r}")
+    # Forward sweep, back substitution.
+    c, d = np.zeros(K), np.zeros_like(y)
+    c[0], d[0] = sup[0] / diag[0], rhs[0] / diag[0]
+    for k in range(1, K):
+        m = diag[k] - sub[k] * c[k - 1]
+        c[k] = sup[k] / m
+        d[k] = (rhs[k] - sub[k] * d[k - 1]) / m
+    M = np.zeros_like(y)
+    M[-1] = d[-1]
+    for k in range(K - 2, -1, -1):
+        M[k] = d[k] - c[k] * M[k + 1]
+    hh = h[:, None]
+    return np.stack([y[:-1], slope - hh * (2 * M[:-1] + M[1:]) / 6, M[:-1] / 2, (M[1:] - M[:-1]) / (6 * hh)])
+
+
+def _cubic_extremes(c0, c1, c2, c3, h):
+    """max abs of c0 + c1 x + c2 x^2 + c3 x^3 on x in [0, h], per segment and joint (exact: the
+    ends and the real roots of the derivative inside)."""
+    cand = [np.abs(c0), np.abs(c0 + h * (c1 + h * (c2 + h * c3)))]
+    a, b, c = 3 * c3, 2 * c2, c1  # derivative a x^2 + b x + c
+    disc = b * b - 4 * a * c
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.abs(a) > 1e-300
+        roots = [np.where(quad, (-b + sq) / (2 * a), -c / b), np.where(quad, (-b - sq) / (2 * a), -c / b)]
+    for x in roots:
+        ok = np.isfinite(x) & (x > 0) & (x < h) & (disc >= 0)
+        x = np.where(ok, x, 0.0)
+        v = np.abs(c0 + x * (c1 + x * (c2 + x * c3)))
+        cand.append(np.where(ok, v, 0.0))
+    return np.max(cand, axis=0)
+
+
+class Table(Reference):
+    """A trajectory given at times t_k (s, first 0, increasing) by joint values q_k, interpolated
+    by a C2 cubic spline (clamped: at rest at both ends, or natural); after the last time y_d
+    holds the last value with y_d' = y_d'' = 0: with ``clamped`` only y_d'' jumps there, with
+    ``natural`` y_d' too (use it only where the horizon ends by the last time)."""
+
+    check_key = "reference.file"
+
+    def __init__(self, t, q, boundary: str = "clamped"):
+        self.t = np.asarray(t, float)
+        self.q = np.asarray(q, float)
+        self.n = self.q.shape[1]
+        self.boundary = boundary
+        self.coef = cubic_spline(self.t, self.q, boundary)  # (4, K - 1, n)
+        self._h = np.diff(self.t)
+        self._end = self.q[-1].copy()  # y_d after the last time: the last value, at rest
+
+    def _fill_times(self, t, yd, yd_dot, yd_ddot) -> None:
+        t = np.asarray(t, float)
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self._h) - 1)
+        after = t >= self.t[-1]
+        x = (np.minimum(t, self.t[-1]) - self.t[k])[:, None]
+        c0, c1, c2, c3 = self.coef[0][k], self.coef[1][k], self.coef[2][k], self.coef[3][k]
+        yd[:] = c0 + x * (c1 + x * (c2 + x * c3))
+        yd_dot[:] = c1 + x * (2 * c2 + x * (3 * c3))
+        yd_ddot[:] = 2 * c2 + x * (6 * c3)
+        if after.any():
+            yd[after] = self._end
+            yd_dot[after] = 0.0
+            yd_ddot[after] = 0.0
+
+    def fill(self, k0, dt, yd, yd_dot, yd_ddot) -> None:
+        self._fill_times(_times(k0, dt, yd.shape[0]), yd, yd_dot, yd_ddot)
+
+    def bounds(self):
+        c0, c1, c2, c3 = self.coef
+        h = self._h[:, None]
+        A = _cubic_extremes(c0, c1, c2, c3, h).max(axis=0)
+        Y = _cubic_extremes(c1, 2 * c2, 3 * c3, np.zeros_like(c3), h).max(axis=0)
+        return np.maximum(A, np.abs(self._end)), Y
+
+    def period(self):
+        return None
+
+
+def load_table(file: str, n: int, key: str = "reference.file") -> tuple[np.ndarray, np.ndarray]:
+    """(t, q) of a CSV (columns t, q_1 .. q_n; '#' comments and one header row allowed) or an NPZ
+    (arrays ``t`` and ``q``) file; ``file`` is absolute, relative to the current directory or,
+    failing that, to the shipped scenarios folder. Problems raise ConfigValueError naming ``key``."""
+    from pathlib import Path
+
+    from blf_mujoco.errors import ConfigValueError
+
+    path = Path(file).expanduser()
+    if not path.is_absolute() and not path.is_file():
+        shipped = Path(__file__).resolve().parent / "scenarios" / path
+        if shipped.is_file():
+            path = shipped
+    if not path.is_file():
+        raise ConfigValueError(key, f"no such file: {file!r}")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                missing = [a for a in ("t", "q") if a not in z.files]
+                if missing:
+                    raise ConfigValueError(key, f"{file!r} has no array {missing[0]!r} (expected arrays 't' and 'q')")
+                t, q = np.asarray(z["t"], float), np.asarray(z["q"], float)
+        elif suffix in (".csv", ".txt"):
+            lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+            if lines and not _is_numeric_row(lines[0]):
+                lines = lines[1:]  # a header row
+            rows = [[float(x) for x in ln.split(",")] for ln in lines]
+            width = {len(r) for r in rows}
+            if len(width) > 1:
+                raise ConfigValueError(key, f"{file!r}: rows of different lengths {sorted(width)}")
+            data = np.array(rows, float).reshape(len(rows), -1)
+            t, q = data[:, 0], data[:, 1:]
+        else:
+            raise ConfigValueError(key, f"{file!r}: expected a .csv or .npz file")
+    except ConfigValueError:
+        raise
+    except (ValueError, OSError) as exc:
+        raise ConfigValueError(key, f"cannot read {file!r}: {exc}") from None
+    if q.ndim == 1:
+        q = q[:, None]
+    if t.ndim != 1 or q.ndim != 2 or q.shape[0] != t.shape[0]:
+        raise ConfigValueError(key, f"{file!r}: t must be one column and q one row per t "
+                                    f"(got t {t.shape}, q {q.shape})")
+    if q.shape[1] != n:
+        raise ConfigValueError(key, f"{file!r}: expected {n} q columns (one per joint) after t, got {q.shape[1]}")
+    if t.shape[0] < 2:
+        raise ConfigValueError(key, f"{file!r}: needs at least 2 rows, got {t.shape[0]}")
+    if not (np.isfinite(t).all() and np.isfinite(q).all()):
+        raise ConfigValueError(key, f"{file!r}: contains NaN or infinite values")
+    if t[0] != 0.0:
+        raise ConfigValueError(key, f"{file!r}: the first time must be 0, got {t[0]!r}")
+    if not (np.diff(t) > 0).all():
+        i = int(np.argmin(np.diff(t) > 0)) + 1
+        raise ConfigValueError(key, f"{file!r}: times must increase (row {i}: t = {t[i]!r} after {t[i - 1]!r})")
+    return t, q
+
+
+def _is_numeric_row(line: str) -> bool:
+    try:
+        [float(x) for x in line.split(",")]
+    except ValueError:
+        return False
+    return True
+
+
+# ------------------------------------------------------------------------------------- registry
+class MultisineRefCfg(StrictModel):
+    kind: Literal["multisine"]
+    offset: PerJoint = 0.0  # rad
+    amplitudes: list[float] | list[list[float]]  # rad: n rows of m terms, or one row for every joint
+    frequencies: list[float] | list[list[float]]  # rad/s, the same shape
+    phases: list[float] | list[list[float]] = []  # rad, the same shape; [] (default): all 0
+
+
+class WaypointsRefCfg(StrictModel):
+    kind: Literal["waypoints"]
+    q: list[float | list[float]]  # rad: K points, each n values (or one value for every joint)
+    t: list[float]  # s: K times, the first 0, increasing
+    loop: bool = False  # repeat the cycle (the last point must equal the first)
+
+
+class TableRefCfg(StrictModel):
+    kind: Literal["table"]
+    file: str  # CSV (t, q_1 .. q_n) or NPZ (t, q)
+    boundary: Literal["clamped", "natural"] = "clamped"
+
+
+def _terms(value, n: int, m_expected: int | None, key: str) -> np.ndarray:
+    from blf_mujoco.errors import ConfigValueError
+
+    rows = [list(r) if isinstance(r, list) else None for r in value]
+    if value and all(r is None for r in rows):  # a flat list: one row for every joint
+        rows = [list(value)]
+    if not rows or any(r is None for r in rows):
+        raise ConfigValueError(key, "expected a list of m terms, or n lists of m terms (one per joint)")
+    if not rows or any(len(r) == 0 for r in rows):
+        raise ConfigValueError(key, "expected n rows of m terms (or one row), none empty")
+    if len({len(r) for r in rows}) > 1:
+        raise ConfigValueError(key, f"rows of different lengths {sorted({len(r) for r in rows})}")
+    if len(rows) == 1:
+        rows = rows * n
+    elif len(rows) != n:
+        raise ConfigValueError(key, f"expected {n} rows (one per joint) or one row, got {len(rows)}")
+    arr = np.array(rows, float)
+    if m_expected is not None and arr.shape[1] != m_expected:
+        raise ConfigValueError(key, f"expected {m_expected} terms per row (as amplitudes), got {arr.shape[1]}")
+    return arr
+
+
+@register_reference("multisine", MultisineRefCfg, "offset + sum of sinusoids per joint (amplitudes, frequencies, phases)")
+def _build_multisine(p: MultisineRefCfg, n: int) -> Reference:
+    a = _terms(p.amplitudes, n, None, "reference.amplitudes")
+    w = _terms(p.frequencies, n, a.shape[1], "reference.frequencies")
+    ph = _terms(p.phases, n, a.shape[1], "reference.phases") if p.phases else np.zeros_like(a)
+    return Multisine(p.offset, a, w, ph)
+
+
+@register_reference("waypoints", WaypointsRefCfg, "joint waypoints joined by minimum-jerk (quintic) segments, at rest at each")
+def _build_waypoints(p: WaypointsRefCfg, n: int) -> Reference:
+    from blf_mujoco.errors import ConfigValueError
+
+    if len(p.q) < 2:
+        raise ConfigValueError("reference.q", f"needs at least 2 waypoints, got {len(p.q)}")
+    if len(p.t) != len(p.q):
+        raise ConfigValueError("reference.t", f"expected {len(p.q)} times (one per waypoint), got {len(p.t)}")
+    q = np.zeros((len(p.q), n))
+    for k, point in enumerate(p.q):
+        if isinstance(point, list):
+            if len(point) != n:
+                raise ConfigValueError(f"reference.q[{k}]", f"expected {n} values (one per joint) or a scalar, "
+                                                            f"got {len(point)}")
+            q[k] = point
+        else:
+            q[k] = float(point)
+    t = np.array(p.t, float)
+    if t[0] != 0.0:
+        raise ConfigValueError("reference.t[0]", f"the first time must be 0, got {t[0]!r}")
+    for k in range(1, len(t)):
+        if not t[k] > t[k - 1]:
+            raise ConfigValueError(f"reference.t[{k}]", f"times must increase: {t[k]!r} after {t[k - 1]!r}")
+    if p.loop and not np.allclose(q[-1], q[0], rtol=0, atol=1e-12):
+        raise ConfigValueError("reference.q", "with loop = true the last waypoint must equal the first")
+    return Waypoints(q, t, p.loop)
+
+
+@register_reference("table", TableRefCfg, "a CSV/NPZ table of t, q interpolated by a C2 cubic spline")
+def _build_table(p: TableRefCfg, n: int) -> Reference:
+    t, q = load_table(p.file, n)
+    return Table(t, q, p.boundary)

@@ -1,0 +1,158 @@
+"""Scenarios as Gymnasium environments: the API checker passes, the paper controller as a policy
+scores as the runner, the cost counts the constraint violations, seeded episodes replay."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from blf_mujoco import runner, scenario
+from blf_mujoco.errors import ScenarioError
+
+gym = pytest.importorskip("gymnasium")  # a dependency of blf_mujoco.gym_env only
+check_env = pytest.importorskip("gymnasium.utils.env_checker").check_env
+gym_env = pytest.importorskip("blf_mujoco.gym_env")
+
+# Metrics that depend on the machine's speed or name the engine, not on the run.
+_TIMING = {"wall_time_s", "realtime_factor", "engine", "nn_time_share"}
+_SHORT = ["sim.t_end=0.3", "metrics.settle_time=0.1"]
+
+
+def _make(name="paper_one_link", overrides=()):
+    return gym.make(gym_env.ENV_ID, scenario=name, overrides=list(overrides))
+
+
+def _episode(env, policy, seed=None):
+    obs, info = env.reset(seed=seed)
+    steps = []
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        steps.append((reward, terminated, truncated, info))
+        if terminated or truncated:
+            return steps
+
+
+def _runner(name, overrides):
+    _, result = runner.run_scenario(scenario.load(name, overrides), None)
+    return result
+
+
+def _assert_same_run(a, b):
+    assert a.series.keys() == b.series.keys()
+    for key in a.series:
+        np.testing.assert_array_equal(a.series[key], b.series[key], err_msg=key)
+    ma = {k: v for k, v in a.metrics.items() if k not in _TIMING}
+    mb = {k: v for k, v in b.metrics.items() if k not in _TIMING}
+    np.testing.assert_equal(ma, mb)  # NaN == NaN here (settled metrics of a run stopped early)
+
+
+def test_registered_and_passes_the_gymnasium_checker():
+    env = _make(overrides=_SHORT)
+    assert env.spec.id == gym_env.ENV_ID and isinstance(env.unwrapped, gym_env.ScenarioEnv)
+    with warnings.catch_warnings():
+        # Documented choices: the action is in N m (+-tau_d, not [-1, 1]); q, qd, y_d unbounded.
+        warnings.filterwarnings("ignore", message=".*(normalized space|infinity)")
+        check_env(env.unwrapped)
+    # The module:id form imports the module itself.
+    assert gym.make("blf_mujoco.gym_env:" + gym_env.ENV_ID, scenario="paper_one_link",
+                    overrides=_SHORT).unwrapped.n == 1
+
+
+def test_spaces_observation_and_a_constant_out_of_bounds_action():
+    env = _make(overrides=_SHORT)
+    u = env.unwrapped
+    assert env.action_space == gym.spaces.Box(-10.0, 10.0, (1,), np.float64)
+    assert env.observation_space.shape == (5 * 1 + 1,) and env.observation_space.dtype == np.float64
+    obs, info = env.reset()
+    assert obs in env.observation_space and info["scenario_seed"] == 0
+    o = u.split(obs)
+    assert list(o) == list(gym_env.OBSERVATIONS)
+    np.testing.assert_array_equal(o["q"], [0.2])
+    np.testing.assert_array_equal(o["qd"], [0.2])
+    np.testing.assert_allclose(o["yd"], [0.5])  # 0.5 cos(0.2 t) at t = 0
+    assert o["t"] == 0.0
+    # Beyond tau_d: commanded (counted), clamped by the motor; the torque costs 1 at every step,
+    # and q' leaves its box (|q'| > b2 = 1 rad/s) on the way.
+    steps = _episode(env, lambda obs: np.array([12.0]))
+    assert len(steps) == 300
+    assert all(info["violations"]["tau"] == 1 and info["cost"] == sum(info["violations"].values()) >= 1
+               for *_, info in steps)
+    reward, terminated, truncated, info = steps[-1]
+    assert truncated and not terminated  # t_end; a plain agent's violations do not end it
+    m = info["metrics"]
+    assert info["status"] == m["status"] == "breached" and m["engine"] == "gymnasium"
+    assert m["violations"]["tau"] == [300] and m["max_abs_tau"] == [12.0] and m["violations"]["qd"][0] > 0
+    for key in ("q", "qd", "tau"):
+        assert sum(info["violations"][key] for *_, info in steps) == m["violations"][key][0]
+    np.testing.assert_array_equal(u.result().series["tau"], 10.0)  # what the motor applied
+    e1 = u.setup.plant.q - u.split(u._obs())["yd"]
+    assert reward == pytest.approx(-float(e1 @ e1))
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(1))
+    # Within the bounds: no cost.
+    steps = _episode(env, lambda obs: np.array([0.5]))
+    assert all(info["cost"] == 0.0 for *_, info in steps)
+
+
+@pytest.mark.parametrize("name, overrides", [
+    ("paper_one_link", ["sim.t_end=2.5"]),  # runs to the end: truncated
+    ("paper_one_link", ["sim.t_end=5", "constraints.tau_d=2.0"]),  # torque-starved: e2 reaches its barrier at t = 0.075 s
+    ("two_link_sine", ["sim.t_end=0.5", "metrics.settle_time=0.1"]),  # two joints: the observation's layout
+])
+def test_paper_controller_as_policy_gives_the_runners_series_and_metrics(name, overrides):
+    env = _make(name, overrides)
+    steps = _episode(env, gym_env.ControllerPolicy(env))
+    r_env, r_run = env.unwrapped.result(), _runner(name, overrides)
+    assert len(steps) == len(r_run.series["t"])
+    _assert_same_run(r_env, r_run)
+    assert r_env.metrics["violations"].keys() == {"q", "qd", "tau", "e1", "e2", "e3"}
+    *_, (reward, terminated, truncated, info) = steps
+    assert (terminated, truncated) == ((False, True) if r_run.status == "ok" else (True, False))
+    assert info["status"] == r_run.status and info["stop_reason"] == r_run.stop_reason
+    np.testing.assert_equal({k: v for k, v in info["metrics"].items() if k not in _TIMING},
+                            {k: v for k, v in r_run.metrics.items() if k not in _TIMING})
+    # Over the episode the costs sum to the metrics' violations of q, qd and tau.
+    total = sum(sum(r_run.metrics["violations"][k]) for k in ("q", "qd", "tau"))
+    assert sum(s[3]["cost"] for s in steps) == total
+    assert all(s[3]["cost"] >= 0 for s in steps)
+    if r_run.status == "breached":
+        assert total > 0 and any(s[3]["cost"] > 0 for s in steps)  # |tau_cmd| > 2 N m before the breach
+        assert "e2" in info["stop_reason"]
+        assert not any(s[1] for s in steps[:-1])  # terminated only at the breach
+
+
+def test_seeds_replay_episodes_and_match_the_runner_with_that_seed():
+    # Sensor noise, white disturbance, delay: what the scenario draws depends on its seed (7).
+    overrides = ["sim.t_end=0.5", "metrics.settle_time=0.1", "plant.payload.t_on=0.2"]
+    env = _make("paper_one_link_stress", overrides)
+    policy = gym_env.ControllerPolicy(env)
+    _episode(env, policy)  # the first unseeded reset: the scenario's own seed, the runner's run
+    assert env.unwrapped.scenario_seed == 7
+    _assert_same_run(env.unwrapped.result(), _runner("paper_one_link_stress", overrides))
+    _episode(env, policy, seed=5)
+    five = env.unwrapped.result()
+    _assert_same_run(five, _runner("paper_one_link_stress", overrides + ["scenario.seed=5"]))
+    _episode(env, policy, seed=6)
+    assert not np.array_equal(env.unwrapped.result().series["q_meas"], five.series["q_meas"])
+    _episode(env, policy, seed=5)  # the same seed: the same episode (the payload mass restored)
+    _assert_same_run(env.unwrapped.result(), five)
+    # Unseeded resets after a seeded one draw their scenario seeds from env.np_random: reproducible.
+    drawn = []
+    for _ in range(2):
+        env.reset(seed=11)
+        drawn.append([env.reset()[1]["scenario_seed"], env.reset()[1]["scenario_seed"]])
+    assert drawn[0] == drawn[1] and drawn[0][0] != drawn[0][1]
+
+
+def test_scenario_arguments_and_errors(root):
+    path = root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"
+    scn = scenario.load(path)
+    for arg in (path, str(path), "paper_one_link", scn):
+        env = gym_env.ScenarioEnv(arg, overrides=["sim.t_end=0.3", "metrics.settle_time=0.1", "constraints.tau_d=3"])
+        assert env.steps == 300 and env.action_space.high.tolist() == [3.0]
+    with pytest.raises(ScenarioError, match="initial"):
+        gym_env.ScenarioEnv("paper_one_link", ["initial.q=0.9"])
+    with pytest.raises(ScenarioError, match="initial"):
+        gym_env.ScenarioEnv(scn, ["initial.q=0.9"])
+    with pytest.raises(TypeError):
+        gym_env.ScenarioEnv(3)
