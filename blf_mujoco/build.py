@@ -100,6 +100,9 @@ def build(res: Resolved) -> Setup:
         except ValueError as exc:
             raise ConfigValueError("nominal.mass_scale", f"MuJoCo cannot compile the nominal model: {exc}") from None
         reference = build_reference(res.reference, n)
+        problems = reference.check(cfg.sim.t_end, res.q_center, res.b1, res.b2)  # y_d inside the box
+        if problems:
+            raise ConfigValueError(*problems[0])
         centry = controllers.get_controller(res.controller.kind)
         # Only an oracle controller gets the plant's exact model, compiled from the same spec.
         oracle = NominalModel(plant_model()) if centry.oracle else None

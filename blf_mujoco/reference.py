@@ -66,6 +66,19 @@ class Reference(ABC):
         """The common period (s) of every moving joint, or None if there is none."""
         return None
 
+    #: The key that :meth:`check`'s problems name (a kind's own, e.g. ``reference.q``).
+    check_key = "reference"
+
+    def check(self, t_end: float, q_center, b1, b2, dt: float | None = None) -> list[tuple[str, str]]:
+        """Problems of y_d over [0, t_end], sampled every ``dt`` (default :data:`CHECK_DT`, 1 ms):
+        ``(key, message)`` for each joint whose y_d leaves the position box
+        abs(y_d - q_center) <= b1 or whose y_d' exceeds the velocity bound b2; [] if none."""
+        return _reference_check(self, t_end, q_center, b1, b2, CHECK_DT if dt is None else dt)
+
+    def peak_acceleration(self, t_end: float, dt: float | None = None) -> np.ndarray:
+        """max abs(y_d'') per joint (rad/s^2) over [0, t_end], sampled every ``dt`` (for reporting)."""
+        return _reference_peak_acceleration(self, t_end, CHECK_DT if dt is None else dt)
+
 
 class Sinusoid(Reference):
     """y_d,i(t) = offset_i + amplitude_i * sin(omega_i t + phase_i).
@@ -115,19 +128,22 @@ class ReferenceEntry:
     params: type[StrictModel]
     build: Callable[[StrictModel, int], Reference]
     description: str
+    #: string parameters that name files: a relative one is resolved against the scenario file's
+    #: folder when the scenario is loaded (an override given by --set, against the current folder)
+    path_fields: tuple[str, ...] = ()
 
 
 _REGISTRY: dict[str, ReferenceEntry] = {}
 
 
-def register_reference(kind: str, params: type[StrictModel], description: str):
+def register_reference(kind: str, params: type[StrictModel], description: str, path_fields: tuple[str, ...] = ()):
     """Decorator: register ``build(params, n) -> Reference`` under ``kind`` (``params`` has its
     per-joint fields broadcast to length n before the builder sees them)."""
 
     def deco(build):
         if kind in _REGISTRY:
             raise ValueError(f"reference {kind!r} registered twice")
-        _REGISTRY[kind] = ReferenceEntry(kind, params, build, description)
+        _REGISTRY[kind] = ReferenceEntry(kind, params, build, description, tuple(path_fields))
         return build
 
     return deco
@@ -191,11 +207,8 @@ def _check_dense(ref: Reference, t_end: float, dt: float):
         yield np.array([float(t_end)]), *views
 
 
-def _reference_check(self: Reference, t_end: float, q_center, b1, b2, dt: float = CHECK_DT) -> list[tuple[str, str]]:
-    """Problems of y_d over [0, t_end], sampled every ``dt`` (1 ms): ``(key, message)`` for each
-    joint whose y_d leaves the position box abs(y_d - q_center) <= b1 or whose y_d' exceeds the
-    velocity bound b2 (an empty list: none). The key is the reference's own
-    (:attr:`check_key`, e.g. ``reference.q`` for waypoints)."""
+def _reference_check(self: Reference, t_end: float, q_center, b1, b2, dt: float) -> list[tuple[str, str]]:
+    """:meth:`Reference.check`."""
     n = self.n
     q_center = np.broadcast_to(np.asarray(q_center, float), (n,))
     b1 = np.broadcast_to(np.asarray(b1, float), (n,))
@@ -211,7 +224,7 @@ def _reference_check(self: Reference, t_end: float, q_center, b1, b2, dt: float 
             better = m > worst
             worst[better], at[better] = m[better], t[i][better]
     problems = []
-    key = getattr(self, "check_key", "reference")
+    key = self.check_key
     for j in range(n):
         if not worst_q[j] <= b1[j]:
             problems.append((key, f"y_d[{j}] leaves the position box: abs(y_d - q_center) reaches "
@@ -223,17 +236,12 @@ def _reference_check(self: Reference, t_end: float, q_center, b1, b2, dt: float 
     return problems
 
 
-def _reference_peak_acceleration(self: Reference, t_end: float, dt: float = CHECK_DT) -> np.ndarray:
-    """max abs(y_d'') per joint (rad/s^2) over [0, t_end], sampled every ``dt`` (for reporting)."""
+def _reference_peak_acceleration(self: Reference, t_end: float, dt: float) -> np.ndarray:
+    """:meth:`Reference.peak_acceleration`."""
     peak = np.zeros(self.n)
     for _, _, _, yd_ddot in _check_dense(self, t_end, dt):
         peak = np.maximum(peak, np.abs(yd_ddot).max(axis=0))
     return peak
-
-
-Reference.check = _reference_check
-Reference.peak_acceleration = _reference_peak_acceleration
-Reference.check_key = "reference"
 
 
 def _times(k0: int, dt: float, rows: int) -> np.ndarray:
@@ -347,7 +355,7 @@ class Waypoints(Reference):
         # Each segment is monotone between its two points: the extremes of y_d are waypoints.
         return np.abs(self.q).max(axis=0), (np.abs(self._dq) * _PEAK_P1 / self._h[:, None]).max(axis=0)
 
-    def peak_acceleration(self, t_end: float, dt: float = CHECK_DT) -> np.ndarray:
+    def peak_acceleration(self, t_end: float, dt: float | None = None) -> np.ndarray:
         """max abs(y_d'') per joint over [0, t_end], exact (the segments that start before t_end)."""
         starts = self.t[:-1]
         used = np.ones(len(starts), bool) if self.loop and t_end >= self.cycle else starts < t_end
@@ -603,7 +611,8 @@ def _build_waypoints(p: WaypointsRefCfg, n: int) -> Reference:
     return Waypoints(q, t, p.loop)
 
 
-@register_reference("table", TableRefCfg, "a CSV/NPZ table of t, q interpolated by a C2 cubic spline")
+@register_reference("table", TableRefCfg, "a CSV/NPZ table of t, q interpolated by a C2 cubic spline",
+                    path_fields=("file",))
 def _build_table(p: TableRefCfg, n: int) -> Reference:
     t, q = load_table(p.file, n)
     return Table(t, q, p.boundary)

@@ -310,7 +310,21 @@ def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
     """Read, override and validate a scenario file, or a shipped scenario by name (phase 1)."""
     path = locate(path)
     source = printable(str(path))  # written into outputs (``# resolved from ...``): one clean line
-    return load_table(read_toml(path, source), overrides, source)
+    table = read_toml(path, source)
+    _resolve_paths(table, Path(path).resolve().parent)
+    return load_table(table, overrides, source)
+
+
+def _resolve_paths(table: dict, folder: Path) -> None:
+    """Files a reference kind names (its ``path_fields``), given relative to the scenario file,
+    become absolute (so a resolved copy of the scenario reruns from anywhere)."""
+    ref = table.get("reference")
+    if not isinstance(ref, dict) or ref.get("kind") not in reference_kinds():
+        return
+    for key in get_reference(ref["kind"]).path_fields:
+        value = ref.get(key)
+        if isinstance(value, str) and value and not Path(value).is_absolute() and (folder / value).exists():
+            ref[key] = str((folder / value).resolve())
 
 
 def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenario:

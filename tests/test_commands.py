@@ -143,7 +143,7 @@ def test_reproduce_writes_the_models_and_reproduction_pages(tmp_path, capsys):
     text = (docs / "reproduction.md").read_text()
     assert text.startswith("# Reproduction of sect. 4 (one-link arm)\n")
     for name in reproduce.SCENARIOS:
-        assert f"`scenarios/{name}.toml`" in text and f"### `{name}`" in text
+        assert f"- `{name}`: " in text and f"### `{name}`" in text
     # The verdicts docs/reproduction.md and docs/errata.md (E5) rest on: as published, the
     # constraints hold but neither "near 0" claim does; with c_theta = 10 all three hold.
     verdicts = {}

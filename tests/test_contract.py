@@ -21,12 +21,15 @@ SHORT = ["sim.t_end=0.6", "metrics.settle_time=0.3"]
 #: first 0.6 s; a scenario that stops doing so (or a status computed wrongly) fails here.
 SHORT_STATUS = {
     "panda_model_error": "ok",
+    "panda_multisine": "ok",
+    "panda_pick_place": "ok",
     "panda_sine": "ok",
     "paper_one_link": "ok",
     "paper_one_link_corrected": "ok",
     "paper_one_link_stress": "ok",
     "serial_arm4_sine": "ok",
     "two_link_sine": "ok",
+    "two_link_table": "ok",
     "ur5_sine": "ok",
     "xarm7_sine": "ok",
 }
