@@ -82,28 +82,38 @@ def _acc_max(maxabs, j, i, x):
 
 @njit(cache=True)
 def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, settle, period, acc):
-    """Add the rows of one record block (the loop's raw rows) to the running sums ``acc``."""
+    """Add the rows of one record block (the loop's raw rows) to the running sums ``acc``.
+
+    The named tuples are unpacked once, by field name (a field read from a tuple in the inner loop
+    costs a reference-count update each time)."""
     n = tau_bound.shape[0]
-    sc = acc.scalars
+    rms_sq, rms_cnt, maxabs, sc = acc.rms_sq, acc.rms_cnt, acc.maxabs, acc.scalars
+    viol, near, margin, margin_rows, sat = acc.viol, acc.near, acc.margin, acc.margin_rows, acc.sat
+    f_count, f_mean, f_m2, ft_sq = acc.f_count, acc.f_mean, acc.f_m2, acc.ft_sq
+    win_sq, win_cnt, win_seen = acc.win_sq, acc.win_cnt, acc.win_seen
+    ct, cq, cqd, cyd, ctau, cf = c.t, c.q, c.qd, c.yd, c.tau_cmd, c.f
+    ce2, ce3, cfh, cme3, cna, cnf = c.e2, c.e3, c.f_hat, c.minv_e3, c.n_active, c.n_fields
+    n_con = con_off.shape[0]
+    windows = win_seen.shape[0]
     for r in range(rows.shape[0]):
         row = rows[r]
-        t = row[c.t]
+        t = row[ct]
         settled = t > settle
         for i in range(n):
-            e1 = row[c.q + i] - row[c.yd + i]  # tracking on the true state
-            _acc_rms(acc.rms_sq, acc.rms_cnt, 0, i, e1)
-            _acc_max(acc.maxabs, 0, i, e1)
+            e1 = row[cq + i] - row[cyd + i]  # tracking on the true state
+            _acc_rms(rms_sq, rms_cnt, 0, i, e1)
+            _acc_max(maxabs, 0, i, e1)
             if settled:
-                _acc_rms(acc.rms_sq, acc.rms_cnt, 1, i, e1)
-                _acc_max(acc.maxabs, 1, i, e1)
-            if c.e2 >= 0:
-                _acc_max(acc.maxabs, 2, i, row[c.e2 + i])
-            if c.e3 >= 0:
-                _acc_max(acc.maxabs, 3, i, row[c.e3 + i])
-            _acc_max(acc.maxabs, 4, i, row[c.q + i])
-            _acc_max(acc.maxabs, 5, i, row[c.qd + i])
-            _acc_max(acc.maxabs, 6, i, row[c.tau_cmd + i])
-        for j in range(con_off.shape[0]):  # constraints, on rows where every entry is finite
+                _acc_rms(rms_sq, rms_cnt, 1, i, e1)
+                _acc_max(maxabs, 1, i, e1)
+            if ce2 >= 0:
+                _acc_max(maxabs, 2, i, row[ce2 + i])
+            if ce3 >= 0:
+                _acc_max(maxabs, 3, i, row[ce3 + i])
+            _acc_max(maxabs, 4, i, row[cq + i])
+            _acc_max(maxabs, 5, i, row[cqd + i])
+            _acc_max(maxabs, 6, i, row[ctau + i])
+        for j in range(n_con):  # constraints, on rows where every entry is finite
             o = con_off[j]
             finite = True
             for i in range(n):
@@ -111,39 +121,40 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
                     finite = False
             if not finite:  # a breached run's last torque row is NaN
                 continue
-            acc.margin_rows[j] += 1
+            margin_rows[j] += 1
+            strict = con_strict[j]
             for i in range(n):
                 g = abs(row[o + i] - con_center[j, i]) - con_bound[j, i]  # g <= 0: satisfied
-                if (g >= 0.0) if con_strict[j] else (g > 0.0):
-                    acc.viol[j, i] += 1
+                if (g >= 0.0) if strict else (g > 0.0):
+                    viol[j, i] += 1
                 m = -g / con_bound[j, i]  # 1 at the centre, 0 on the boundary
                 if m >= 0.0 and m < 0.05:
-                    acc.near[j, i] += 1
-                if m < acc.margin[j, i]:
-                    acc.margin[j, i] = m
+                    near[j, i] += 1
+                if m < margin[j, i]:
+                    margin[j, i] = m
         finite = True
         for i in range(n):
-            if not math.isfinite(row[c.tau_cmd + i]):
+            if not math.isfinite(row[ctau + i]):
                 finite = False
         if finite:
             sc[1] += 1
             for i in range(n):
-                if abs(row[c.tau_cmd + i]) > tau_bound[i]:
-                    acc.sat[i] += 1
-        if c.f_hat >= 0 and settled:
-            acc.f_count[0] += 1
-            cnt = acc.f_count[0]
+                if abs(row[ctau + i]) > tau_bound[i]:
+                    sat[i] += 1
+        if cfh >= 0 and settled:
+            f_count[0] += 1
+            cnt = f_count[0]
             for i in range(n):
-                f = row[c.f + i]
-                ft = f - row[c.f_hat + i]
-                _acc_rms(acc.rms_sq, acc.rms_cnt, 2, i, ft)
-                if c.minv_e3 >= 0:
-                    _acc_rms(acc.rms_sq, acc.rms_cnt, 3, i, ft + row[c.minv_e3 + i])
-                _acc_rms(acc.rms_sq, acc.rms_cnt, 4, i, f)
-                delta = f - acc.f_mean[i]
-                acc.f_mean[i] += delta / cnt
-                acc.f_m2[i] += delta * (f - acc.f_mean[i])
-                acc.ft_sq[i] += ft * ft
+                f = row[cf + i]
+                ft = f - row[cfh + i]
+                _acc_rms(rms_sq, rms_cnt, 2, i, ft)
+                if cme3 >= 0:
+                    _acc_rms(rms_sq, rms_cnt, 3, i, ft + row[cme3 + i])
+                _acc_rms(rms_sq, rms_cnt, 4, i, f)
+                delta = f - f_mean[i]
+                f_mean[i] += delta / cnt
+                f_m2[i] += delta * (f - f_mean[i])
+                ft_sq[i] += ft * ft
         if period > 0.0:
             p = math.floor(t / period)
             if t < p * period:  # the window [p P, (p + 1) P) exactly
@@ -151,14 +162,20 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
             elif t >= (p + 1) * period:
                 p += 1
             w = int(p)
-            if 0 <= w < acc.win_seen.shape[0]:
-                acc.win_seen[w] = True
+            if 0 <= w < windows:
+                win_seen[w] = True
                 for i in range(n):
-                    _acc_rms(acc.win_sq[w], acc.win_cnt[w], 0, i, row[c.q + i] - row[c.yd + i])
-                    if c.f_hat >= 0:
-                        _acc_rms(acc.win_sq[w], acc.win_cnt[w], 1, i, row[c.f + i] - row[c.f_hat + i])
-        sc[2] += row[c.n_active]
-        sc[3] = row[c.n_fields]
+                    x = row[cq + i] - row[cyd + i]
+                    if x == x:
+                        win_sq[w, 0, i] += x * x
+                        win_cnt[w, 0, i] += 1
+                    if cfh >= 0:
+                        x = row[cf + i] - row[cfh + i]
+                        if x == x:
+                            win_sq[w, 1, i] += x * x
+                            win_cnt[w, 1, i] += 1
+        sc[2] += row[cna]
+        sc[3] = row[cnf]
         sc[4] = t
         sc[0] += 1
 
