@@ -205,16 +205,20 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from blf_mujoco import approximators, controllers, models
-
-    print("models:       " + ", ".join(models.model_names()))
-    print("controllers:  " + ", ".join(controllers.controller_kinds()))
-    print("approximators: " + ", ".join(approximators.approximator_kinds()))
+    from blf_mujoco import plugins
     from blf_mujoco.scenario import shipped_scenarios
 
+    plugins.load_entry_points()
+    for label, registry in (("models", "models"), ("controllers", "controllers"),
+                            ("approximators", "approximators"), ("references", "references")):
+        entries = plugins.origins(registry)
+        print(f"{label + ':':15s}" + ", ".join(k for k, o in entries.items() if o == "built in"))
+        for kind, origin in entries.items():
+            if origin != "built in":
+                print(f"{'':15s}{kind}  [{origin}]")
     shipped = shipped_scenarios()
-    print("scenarios:    " + ", ".join(s for s in shipped if not s.startswith("sweeps/")))
-    print("sweeps:       " + ", ".join(s for s in shipped if s.startswith("sweeps/")))
+    print(f"{'scenarios:':15s}" + ", ".join(s for s in shipped if not s.startswith("sweeps/")))
+    print(f"{'sweeps:':15s}" + ", ".join(s for s in shipped if s.startswith("sweeps/")))
     return 0
 
 
@@ -236,8 +240,12 @@ def _number(low: float, integer: bool = False):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="blf-mujoco", description=__doc__.split("\n\n")[0])
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                        help="import MODULE (a module name or a .py file) first: its controllers, "
+                             "approximators, references and models (docs/extending.md); repeatable")
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run one scenario and write metrics, time series and plots")
+    r = sub.add_parser("run", parents=[common], help="run one scenario and write metrics, time series and plots")
     r.add_argument("scenario", help="scenario TOML file, or a shipped scenario by name (blf-mujoco list)")
     r.add_argument("--out", help="output folder (default runs/<scenario.name>)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -248,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--fps", type=float, help="video frames per simulated second (default 30)")
     r.add_argument("--size", type=_size, metavar="WxH", help="video frame size in pixels (default 960x540)")
     r.set_defaults(func=cmd_run)
-    c = sub.add_parser("compare", help="run several controllers on one scenario; write a table and overlay plots")
+    c = sub.add_parser("compare", parents=[common], help="run several controllers on one scenario; write a table and overlay plots")
     c.add_argument("scenario", help="scenario TOML file")
     c.add_argument("--controllers", metavar="A,B,...",
                    help="presets or [compare.<name>] tables (default: blf_lwnn,blf_rbf,blf_none,pd,pd_gravity,"
@@ -259,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true", help="print nothing on success")
     c.add_argument("--no-series", action="store_true", help="no timeseries.npz per entry (metrics and scenario only)")
     c.set_defaults(func=cmd_compare)
-    k = sub.add_parser("check", help="evaluate the theorem's feasibility condition (35) for a scenario")
+    k = sub.add_parser("check", parents=[common], help="evaluate the theorem's feasibility condition (35) for a scenario")
     k.add_argument("scenario", help="scenario TOML file")
     k.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (as in run), repeatable")
@@ -270,12 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random samples for the maxima (default 4000)")
     k.add_argument("--json", metavar="FILE", help="also write the report as JSON")
     k.set_defaults(func=cmd_check)
-    g = sub.add_parser("reproduce", help="rerun the scenarios behind the generated docs pages and rewrite them")
+    g = sub.add_parser("reproduce", parents=[common], help="rerun the scenarios behind the generated docs pages and rewrite them")
     g.add_argument("--docs", default="docs", help="docs folder (default docs)")
     g.add_argument("--pages", default="reproduction,arms,models,robustness",
                    help="comma-separated: reproduction (one-link, sect. 4), arms (2-7 DOF), models, robustness")
     g.set_defaults(func=cmd_reproduce)
-    w = sub.add_parser("sweep", help="run a sweep (grid or random sampling over scenario keys)")
+    w = sub.add_parser("sweep", parents=[common], help="run a sweep (grid or random sampling over scenario keys)")
     w.add_argument("sweep", help="sweep TOML file (docs/sweeps.md)")
     w.add_argument("--out", help="output folder (default runs/sweeps/<sweep.name>)")
     w.add_argument("--executor", choices=("local", "dask"), default="local",
@@ -284,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--address", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786")
     w.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     w.set_defaults(func=cmd_sweep)
-    ls = sub.add_parser("list", help="list registered models, controllers, approximators, scenarios")
+    ls = sub.add_parser("list", parents=[common], help="list registered models, controllers, approximators, scenarios")
     ls.set_defaults(func=cmd_list)
     return p
 
@@ -302,6 +310,17 @@ def _mujoco_import_error() -> str | None:
     return None
 
 
+def _load_plugins(specs: list[str]) -> None:
+    from blf_mujoco import plugins
+
+    for spec in specs:
+        try:
+            plugins.load_plugin(spec)
+        except Exception as exc:  # noqa: BLE001 - the user's module: one line, whatever it raised
+            why = (str(exc).strip().splitlines() or [""])[-1]
+            raise ScenarioError("--plugin", spec, f"cannot import: {type(exc).__name__}: {why}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     failed = _mujoco_import_error()
@@ -309,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {failed}", file=sys.stderr)
         return 2
     try:
+        _load_plugins(args.plugin)
         return args.func(args)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)

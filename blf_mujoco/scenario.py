@@ -349,6 +349,14 @@ def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenari
 def from_dict(table: dict, source: str) -> Scenario:
     try:
         cfg = validate_table(ScenarioCfg, table, "")
+        from blf_mujoco import plugins  # a "module:factory" kind, or an installed package's entry point
+
+        plugins.ensure("controllers", cfg.controller.get("kind"), "controller.kind")
+        plugins.ensure("models", cfg.model.name, "model.name")
+        plugins.ensure("references", cfg.reference.get("kind"), "reference.kind")
+        approx_raw = cfg.controller.get("approximator")
+        if isinstance(approx_raw, dict):
+            plugins.ensure("approximators", approx_raw.get("kind"), "controller.approximator.kind")
         kind = cfg.controller.get("kind")
         if kind not in controllers.controller_kinds():
             raise ConfigValueError("controller.kind", f"unknown controller {kind!r}; known: "

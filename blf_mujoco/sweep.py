@@ -184,14 +184,21 @@ TEST_KILL_ENV = "BLF_MUJOCO_TEST_SWEEP_KILL"
 
 
 def run_point(base: str, overrides: list[str], run_dir: str, point: dict[str, Any],
-              keep_timeseries: bool = False) -> dict:
+              keep_timeseries: bool = False, plugin_specs: tuple[str, ...] = ()) -> dict:
     """Run one point (in whatever process executes it) and return its table row.
+
+    ``plugin_specs``: the ``--plugin`` modules of the sweep, imported first (once per process),
+    so that a worker knows the same controllers, approximators, references and models.
 
     Writes ``params.json`` and ``scenario.toml`` first and ``metrics.json`` last (atomically), so
     that a folder with ``metrics.json`` is a finished run. An invalid point writes ``error.json``.
     """
     from blf_mujoco import __version__, runner, scenario
     from blf_mujoco import metrics as metrics_mod
+    from blf_mujoco.plugins import load_plugin
+
+    for spec in plugin_specs:
+        load_plugin(spec)
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -441,7 +448,10 @@ class _Points:
 
     def _submit(self, ex: Executor, item):
         p, ov, d = item
-        return ex.submit(run_point, str(self.base), ov, str(d), p, self.cfg.keep_timeseries)
+        from blf_mujoco.plugins import loaded_plugins
+
+        return ex.submit(run_point, str(self.base), ov, str(d), p, self.cfg.keep_timeseries,
+                         tuple(loaded_plugins()))
 
     def _failed(self, item, reason: str, detail: str | None = None) -> None:
         p, _, run_dir = item

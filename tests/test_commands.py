@@ -11,20 +11,28 @@ import re
 
 import pytest
 
-from blf_mujoco import approximators, cli, controllers, models, reproduce, scenario
+from blf_mujoco import approximators, cli, controllers, models, reference, reproduce, scenario
 
 PAPER = scenario.SCENARIOS_DIR / "paper_one_link.toml"
 
 
 # ----------------------------------------------------------------------------------------- list
 def _listed(out: str) -> dict[str, list[str]]:
-    """``blf-mujoco list``'s output as section -> names."""
-    sections = {}
+    """``blf-mujoco list``'s output as section -> names (the built-in ones on the section's line,
+    then one indented line per entry from elsewhere: ``name  [origin]``)."""
+    sections: dict[str, list[str]] = {}
+    label = None
     for line in out.splitlines():
+        if line.startswith(" "):  # an entry from a plugin, an entry point or a module:factory kind
+            name, sep, origin = line.strip().partition("  [")
+            assert sep and origin.endswith("]"), line
+            sections[label].append(name)
+            continue
         label, sep, names = line.partition(":")
         assert sep, line
-        sections[label.strip()] = [n.strip() for n in names.split(",") if n.strip()]
-    return sections
+        label = label.strip()
+        sections[label] = [n.strip() for n in names.split(",") if n.strip()]
+    return {k: sorted(v) if k not in ("scenarios", "sweeps") else v for k, v in sections.items()}
 
 
 def test_list_names_everything_registered_and_shipped(capsys):
@@ -37,6 +45,7 @@ def test_list_names_everything_registered_and_shipped(capsys):
         "models": models.model_names(),
         "controllers": controllers.controller_kinds(),
         "approximators": approximators.approximator_kinds(),
+        "references": reference.reference_kinds(),
         "scenarios": [s for s in shipped if not s.startswith("sweeps/")],
         "sweeps": [s for s in shipped if s.startswith("sweeps/")],
     }

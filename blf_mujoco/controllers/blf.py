@@ -187,9 +187,11 @@ def build_blf(p: BLFParams, ctx: ControllerContext) -> BLFController:
 
 def build_approximator(table: dict[str, Any], ctx: ControllerContext):
     """Validate ``[controller.approximator]`` against its kind's parameter model and build it."""
+    from blf_mujoco import plugins
     from blf_mujoco.schema import validate_table
 
     kind = table.get("kind")
+    plugins.ensure("approximators", kind, "controller.approximator.kind")
     if kind not in approximator_kinds():
         raise ConfigValueError("controller.approximator.kind",
                                f"unknown approximator {kind!r}; known: {', '.join(approximator_kinds())}")
