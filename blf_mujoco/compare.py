@@ -63,6 +63,7 @@ PRESETS = {
     "pd_gravity": "the PD preset plus gravity compensation from the nominal model",
     "ctc": f"computed torque, nominal model, kp = w^2, kd = 2 zeta w (w = {PRESET_OMEGA:g} rad/s)",
     "ctc_oracle": "computed torque with the plant's exact model: ORACLE, an upper bound only",
+    "cbf_qp": "the ctc preset's gains filtered by a CBF QP (position, velocity and torque box; docs/cbf_qp.md)",
 }
 DEFAULT_CONTROLLERS = ["blf_lwnn", "blf_rbf", "blf_none", "pd", "pd_gravity", "ctc_oracle"]
 
@@ -113,7 +114,7 @@ def preset_table(name: str, scn: scenario.Scenario, res: scenario.Resolved) -> d
     if name in ("pd", "pd_gravity"):
         m = _nominal_diag(res)
         return {"kind": name, "kp": [mi * w * w for mi in m], "kd": [2 * z * mi * w for mi in m]}
-    if name in ("ctc", "ctc_oracle"):
+    if name in ("ctc", "ctc_oracle", "cbf_qp"):
         return {"kind": name, "kp": w * w, "kd": 2 * z * w}
     # BLF presets: the scenario's gains.
     if base.get("kind") != "blf":

@@ -45,6 +45,10 @@ class ModelEntry:
     build: Callable[[StrictModel], mujoco.MjSpec]
     params: type[StrictModel]
     description: str
+    #: ``limits(params) -> {"lower", "upper", "velocity", "effort"}`` per joint (rad, rad/s, N m;
+    #: NaN where the source gives none), e.g. from a URDF's <limit>; None: read from the compiled
+    #: MJCF (:func:`joint_limits`)
+    limits: Callable[[StrictModel], dict[str, np.ndarray]] | None = None
 
     def builder(self, params: StrictModel | None = None) -> mujoco.MjSpec:
         """A fresh MjSpec (default parameters when ``params`` is None)."""
@@ -54,13 +58,14 @@ class ModelEntry:
 _REGISTRY: dict[str, ModelEntry] = {}
 
 
-def register_model(name: str, description: str, params: type[StrictModel] = NoParams):
-    """Decorator: register ``build(params) -> MjSpec`` under ``name``."""
+def register_model(name: str, description: str, params: type[StrictModel] = NoParams, limits=None):
+    """Decorator: register ``build(params) -> MjSpec`` under ``name`` (``limits``: see
+    :class:`ModelEntry`)."""
 
     def deco(build: Callable[[StrictModel], mujoco.MjSpec]):
         if name in _REGISTRY:
             raise ValueError(f"model {name!r} registered twice")
-        _REGISTRY[name] = ModelEntry(name, build, params, description)
+        _REGISTRY[name] = ModelEntry(name, build, params, description, limits)
         return build
 
     return deco
@@ -97,6 +102,12 @@ class RobotParams(StrictModel):
     contacts: bool = False  # collisions between links and with the floor (off: no contact forces)
 
 
+def _robot_limits(name: str) -> dict[str, np.ndarray]:
+    from blf_mujoco import robots
+
+    return robots.urdf_limits(name)
+
+
 def _robot(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
     def build(params: RobotParams) -> mujoco.MjSpec:
         from blf_mujoco import robots
@@ -109,7 +120,7 @@ def _robot(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
 for _name, _desc in (("panda", "Franka Panda (7 DOF) from example-robot-data, fingers removed"),
                      ("xarm7", "UFactory xArm7 (7 DOF) from example-robot-data"),
                      ("ur5", "Universal Robots UR5 (6 DOF) from example-robot-data")):
-    register_model(_name, _desc, RobotParams)(_robot(_name))
+    register_model(_name, _desc, RobotParams, limits=lambda p, _n=_name: _robot_limits(_n))(_robot(_name))
 
 
 class SerialArmParams(StrictModel):
@@ -258,6 +269,27 @@ def compile_nominal(spec: mujoco.MjSpec, mass_scale: float = 1.0) -> mujoco.MjMo
     if mass_scale != 1.0:
         scale_masses(spec, mass_scale)
     return spec.compile()
+
+
+def joint_limits(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """Limits an MJCF states per joint: ``range`` where the joint is limited, ``actuatorfrcrange``
+    where it is limited (the larger magnitude of its two ends); MJCF has no velocity limits (NaN)."""
+    n = model.njnt
+    nan = np.full(n, np.nan)
+    lower, upper, effort = nan.copy(), nan.copy(), nan.copy()
+    for j in range(n):
+        if model.jnt_limited[j]:
+            lower[j], upper[j] = model.jnt_range[j]
+        if model.jnt_actfrclimited[j]:
+            effort[j] = float(np.max(np.abs(model.jnt_actfrcrange[j])))
+    return {"lower": lower, "upper": upper, "velocity": nan.copy(), "effort": effort}
+
+
+def model_limits(entry: ModelEntry, params: StrictModel, compiled: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """The limits of a registered model: its own ``limits`` where it has them, else the MJCF's."""
+    if entry.limits is not None:
+        return {k: np.asarray(v, dtype=float) for k, v in entry.limits(params).items()}
+    return joint_limits(compiled)
 
 
 def check_arm(model: mujoco.MjModel) -> list[str]:

@@ -34,9 +34,10 @@ from blf_mujoco.reference import get_reference, reference_kinds
 from blf_mujoco.schema import (
     TOO_DEEP,
     NonNegativeFloat,
+    OptPerJoint,
+    OptPosPerJoint,
     PerJoint,
     PositiveFloat,
-    PosPerJoint,
     SafeName,
     StrictModel,
     broadcast_per_joint,
@@ -103,11 +104,21 @@ class InitialCfg(StrictModel):
     random_fraction: float = Field(default=1.0, gt=0, le=1)
 
 
+class FromModelCfg(StrictModel):
+    """Bounds from the model's own limits (URDF <limit>, MJCF range / actuatorfrcrange), as fractions."""
+
+    position: float = Field(default=0.9, gt=0, le=1)  # b1 = this x half the joint range, about its centre
+    velocity: float = Field(default=1.0, gt=0, le=1)  # b2 = this x the velocity limit
+    torque: float = Field(default=1.0, gt=0, le=1)  # tau_d = this x the effort limit
+
+
 class ConstraintsCfg(StrictModel):
-    b1: PosPerJoint  # rad, |q - q_center| <= b1
-    b2: PosPerJoint  # rad/s, |q'| <= b2
-    tau_d: PosPerJoint  # N m, |tau| <= tau_d; also the motors' ctrlrange
-    q_center: PerJoint = 0.0  # rad, centre of the position box (0 in the paper)
+    b1: OptPosPerJoint = None  # rad, |q - q_center| <= b1
+    b2: OptPosPerJoint = None  # rad/s, |q'| <= b2
+    tau_d: OptPosPerJoint = None  # N m, |tau| <= tau_d; also the motors' ctrlrange
+    q_center: OptPerJoint = None  # rad, centre of the position box (0, or the range's centre with from_model)
+    #: fill the bounds not given from the model's limits (explicit numbers override)
+    from_model: FromModelCfg | None = None
 
 
 class NominalCfg(StrictModel):
@@ -349,6 +360,11 @@ def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenari
 def from_dict(table: dict, source: str) -> Scenario:
     try:
         cfg = validate_table(ScenarioCfg, table, "")
+        if cfg.constraints.from_model is None:
+            for key in ("b1", "b2", "tau_d"):
+                if getattr(cfg.constraints, key) is None:
+                    raise ConfigValueError(f"constraints.{key}", "missing required key (or give "
+                                           "constraints.from_model to take it from the model's limits)")
         from blf_mujoco import plugins  # a "module:factory" kind, or an installed package's entry point
 
         plugins.ensure("controllers", cfg.controller.get("kind"), "controller.kind")
@@ -453,6 +469,15 @@ def resolve(scn: Scenario) -> Resolved:
     except ValueError as exc:
         raise scn.error("model.name", f"model does not follow the arm conventions: {exc}") from None
     arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+    if cfg.constraints.from_model is not None:
+        entry = models.get_model(scn.cfg.model.name)
+        try:
+            limits = models.model_limits(entry, scn.model_params, probe)
+        except Exception as exc:  # noqa: BLE001 - a user's limits function: one line
+            raise scn.error("constraints.from_model", f"the model's limits cannot be read: {exc}") from None
+        cfg = cfg.model_copy(update={"constraints": _bounds_from_model(scn, cfg.constraints, limits, joint_names)})
+    elif cfg.constraints.q_center is None:
+        cfg = cfg.model_copy(update={"constraints": cfg.constraints.model_copy(update={"q_center": [0.0] * n})})
     c = cfg.constraints
     q0, qd0 = arr(cfg.initial.q), arr(cfg.initial.qd)
     b1, b2, qc = arr(c.b1), arr(c.b2), arr(c.q_center)
@@ -465,6 +490,36 @@ def resolve(scn: Scenario) -> Resolved:
             raise scn.error(key, f"joint {i}: {x[i]:.6g} {unit} is outside the constraint box "
                                  f"({what} = {bound[i]:.6g})")
     return Resolved(scn, n, joint_names, cfg, ctrl, scn.model_params, ref, q0, qd0, b1, b2, arr(c.tau_d), qc)
+
+
+def _bounds_from_model(scn: Scenario, c: ConstraintsCfg, limits: dict, joints: list[str]) -> ConstraintsCfg:
+    """b1, q_center, b2, tau_d from the model's limits where the scenario does not give them."""
+    fm = c.from_model
+    lo, hi = np.asarray(limits["lower"], float), np.asarray(limits["upper"], float)
+    vel, eff = np.asarray(limits["velocity"], float), np.asarray(limits["effort"], float)
+
+    def need(key: str, values: np.ndarray, what: str) -> None:
+        bad = ~np.isfinite(values) | (values <= 0)
+        if bad.any():
+            j = joints[int(np.argmax(bad))]
+            raise scn.error(f"constraints.{key}", f"the model gives no {what} for joint {j!r}: "
+                                                  f"give constraints.{key}")
+
+    update = {}
+    ranged = np.isfinite(hi - lo) & (hi - lo > 0)
+    if c.b1 is None:
+        need("b1", hi - lo, "position range")
+    if c.q_center is None:  # the range's centre; 0 where the model has no range (b1 given)
+        update["q_center"] = [float(v) for v in np.where(ranged, 0.5 * (lo + hi), 0.0)]
+    if c.b1 is None:
+        update["b1"] = [float(v) for v in fm.position * 0.5 * (hi - lo)]
+    if c.b2 is None:
+        need("b2", vel, "velocity limit")
+        update["b2"] = [float(v) for v in fm.velocity * vel]
+    if c.tau_d is None:
+        need("tau_d", eff, "effort (torque) limit")
+        update["tau_d"] = [float(v) for v in fm.torque * eff]
+    return c.model_copy(update=update)
 
 
 # ------------------------------------------------------------------------------------ TOML output

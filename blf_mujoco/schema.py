@@ -175,6 +175,9 @@ NonNegativeFloat = Annotated[float, Field(ge=0)]
 PerJoint = Annotated[float | list[float], PER_JOINT]
 PosPerJoint = Annotated[PositiveFloat | list[PositiveFloat], PER_JOINT]
 NonNegPerJoint = Annotated[NonNegativeFloat | list[NonNegativeFloat], PER_JOINT]
+#: A per-joint bound that may be left out (then supplied, e.g., by ``constraints.from_model``).
+OptPosPerJoint = Annotated[PositiveFloat | list[PositiveFloat] | None, PER_JOINT]
+OptPerJoint = Annotated[float | list[float] | None, PER_JOINT]
 
 
 def broadcast_per_joint(model: StrictModel, n: int, prefix: str) -> StrictModel:
@@ -184,6 +187,8 @@ def broadcast_per_joint(model: StrictModel, n: int, prefix: str) -> StrictModel:
         value = getattr(model, name)
         key = f"{prefix}.{name}" if prefix else name
         if PER_JOINT in field.metadata:
+            if value is None:  # an optional per-joint value left out
+                continue
             if isinstance(value, list):
                 if len(value) != n:
                     raise ConfigValueError(key, f"expected {n} values (one per joint) or a scalar, "
