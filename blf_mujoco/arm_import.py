@@ -40,10 +40,13 @@ from __future__ import annotations
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import mujoco
 import numpy as np
+
+from blf_mujoco.schema import NonNegativeFloat, StrictModel
 
 READABLE_MESHES = (".stl", ".obj", ".msh")
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
@@ -64,6 +67,10 @@ class ArmLimits:
     qd_max: np.ndarray  # rad/s (URDF <limit velocity>; MJCF has none: NaN)
     tau_max: np.ndarray  # N m (URDF <limit effort>, MJCF actuatorfrcrange, or actuator range x gear)
     sources: dict[str, str] = field(default_factory=dict)  # which element each limit came from
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """The ``{"lower", "upper", "velocity", "effort"}`` dict of :class:`models.ModelEntry` limits."""
+        return {"lower": self.q_lo, "upper": self.q_hi, "velocity": self.qd_max, "effort": self.tau_max}
 
 
 def _one_line(text: str) -> str:
@@ -129,6 +136,7 @@ def _prepare_urdf(path: Path, report: list[str]) -> tuple[str, dict[str, dict[st
         raise _err(path, f"does not parse: {exc}") from None
     if root.tag != "robot":
         raise _err(path, f"root element <{root.tag}>, expected <robot>")
+    limits = _urdf_limits(root)
     dropped: dict[str, int] = {}
     for link in root.findall("link"):
         for kind in ("visual", "collision"):
@@ -145,9 +153,18 @@ def _prepare_urdf(path: Path, report: list[str]) -> tuple[str, dict[str, dict[st
                     continue
                 if not full.is_file():
                     raise _err(path, f"link '{link.get('name')}' {kind} mesh '{fn}': file not found")
-                mesh.set("filename", str(full))
+                mesh.set("filename", str(full.resolve()))
     for key, count in sorted(dropped.items()):
         report.append(f"dropped {count} {key.split()[0]} mesh(es) MuJoCo cannot read ({key.split()[1]})")
+    empty = []
+    for joint in root.findall("joint"):
+        lim = joint.find("limit")
+        if joint.get("type") == "revolute" and lim is not None and \
+                float(lim.get("lower", 0)) >= float(lim.get("upper", 0)):
+            joint.set("type", "continuous")  # MuJoCo ignores such a range too (with a warning)
+            empty.append(joint.get("name"))
+    if empty:
+        report.append("revolute joint(s) with lower >= upper made unlimited: " + ", ".join(empty))
     mimic = []
     for joint in root.findall("joint"):
         m = joint.find("mimic")
@@ -164,7 +181,7 @@ def _prepare_urdf(path: Path, report: list[str]) -> tuple[str, dict[str, dict[st
         comp = ET.SubElement(ext, "compiler")
     comp.attrib.update(strippath="false", discardvisual="false", fusestatic="false",
                        balanceinertia="false", angle="radian")
-    return ET.tostring(root, encoding="unicode"), _urdf_limits(root)
+    return ET.tostring(root, encoding="unicode"), limits
 
 
 # ---------------------------------------------------------------------------------------------
@@ -241,6 +258,38 @@ def _lock_body(spec_body, model: mujoco.MjModel, j: int, value: float) -> None:
     spec_body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
 
 
+def _by_id(elements, count: int, path: Path, kind: str) -> list:
+    """Spec elements ordered by their id in the last compiled model."""
+    out = [None] * count
+    for el in elements:
+        if 0 <= el.id < count:
+            out[el.id] = el
+    if any(el is None for el in out):
+        raise _err(path, f"cannot match the spec's {kind} elements to the compiled model")
+    return out
+
+
+def _explicit_inertias(spec: mujoco.MjSpec, model: mujoco.MjModel, path: Path) -> int:
+    """Write every body's compiled mass and inertia into the spec (geom-derived ones included), so
+    that :func:`models.scale_masses` scales all of them. Returns how many were derived from geoms."""
+    bodies = _by_id(spec.bodies, model.nbody, path, "body")
+    derived = 0
+    for b in range(1, model.nbody):
+        body = bodies[b]
+        if model.body_mass[b] <= 0:
+            continue
+        derived += not body.explicitinertial
+        body.mass = float(model.body_mass[b])
+        body.ipos = model.body_ipos[b].copy()
+        body.iquat = model.body_iquat[b].copy()
+        body.ialt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        body.inertia = model.body_inertia[b].copy()
+        body.fullinertia = [np.nan] * 6
+        body.explicitinertial = True
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    return derived
+
+
 def _add_scene(spec: mujoco.MjSpec, model: mujoco.MjModel, contacts: bool) -> None:
     from blf_mujoco.robots import look_at
 
@@ -267,7 +316,7 @@ def _add_scene(spec: mujoco.MjSpec, model: mujoco.MjModel, contacts: bool) -> No
         floor.name = "floor"
         floor.type = mujoco.mjtGeom.mjGEOM_PLANE
         floor.size = [max(2.0, 3 * reach), max(2.0, 3 * reach), 0.05]
-        floor.pos = [0.0, 0.0, min(0.0, float(pts[:, 2].min()) - 0.05)]
+        floor.pos = [0.0, 0.0, min(0.0, float(pts[:, 2].min()))]
         floor.rgba = [0.85, 0.85, 0.85, 1.0]
         floor.contype = 1 if contacts else 0
         floor.conaffinity = 1 if contacts else 0
@@ -400,9 +449,7 @@ def load_arm(path, joints=None, lock=None, contacts: bool = False
 
     # ---- remove / lock every other joint
     removed_j, locked_j = [], []
-    spec_joints = list(spec.joints)
-    if len(spec_joints) != ref.njnt:
-        raise _err(path, f"spec has {len(spec_joints)} joints, model {ref.njnt}")
+    spec_joints = _by_id(spec.joints, ref.njnt, path, "joint")
     for j in range(ref.njnt):
         if j in ids:
             continue
@@ -424,16 +471,16 @@ def load_arm(path, joints=None, lock=None, contacts: bool = False
     removed_ids = {j for j in range(ref.njnt) if j not in ids}
 
     # ---- equalities, tendons, actuators, sensors
-    eqs = list(spec.equalities)
+    eqs = _by_id(spec.equalities, ref.neq, path, "equality")
     if eqs:
-        desc = [f"{e.name or '#' + str(i)} ({mujoco.mjtEq(int(ref.eq_type[i])).name[5:].lower()})"
-                for i, e in enumerate(eqs)]
+        desc = [f"{ref.eq(i).name or '#' + str(i)} ({mujoco.mjtEq(int(ref.eq_type[i])).name[5:].lower()})"
+                for i in range(ref.neq)]
         for e in eqs:
             spec.delete(e)
         report.append(f"dropped {len(eqs)} equality constraint(s) (the arm is an open chain): "
                       + ", ".join(desc))
     dropped_t = []
-    tendons = list(spec.tendons)
+    tendons = _by_id(spec.tendons, ref.ntendon, path, "tendon")
     for t in range(ref.ntendon):
         adr, num = int(ref.tendon_adr[t]), int(ref.tendon_num[t])
         wr = range(adr, adr + num)
@@ -461,7 +508,7 @@ def load_arm(path, joints=None, lock=None, contacts: bool = False
                       + ", ".join(f"{c} {k}" for k, c in sorted(kinds.items()))
                       + f") by {n} torque motor(s), gear 1")
     dropped_s = []
-    sensors = list(spec.sensors)
+    sensors = _by_id(spec.sensors, ref.nsensor, path, "sensor")
     removed_t = set(dropped_t)
     for s in range(ref.nsensor):
         ot, oid = int(ref.sensor_objtype[s]), int(ref.sensor_objid[s])
@@ -476,7 +523,7 @@ def load_arm(path, joints=None, lock=None, contacts: bool = False
 
     # ---- chosen joints: friction loss, actuator force range; motors
     fl, afr = [], []
-    for i, j in enumerate(ids):
+    for j in ids:
         sj = spec.joint(all_names[j])
         if sj.frictionloss != 0:
             fl.append(f"{all_names[j]} {sj.frictionloss:g}")
@@ -539,6 +586,10 @@ def load_arm(path, joints=None, lock=None, contacts: bool = False
         model = spec.compile()
     except ValueError as exc:
         raise _err(path, f"does not compile after import: {exc}") from None
+    derived = _explicit_inertias(spec, model, path)
+    if derived:
+        report.append(f"{derived} body inertia(s) computed from geoms written as explicit inertials "
+                      "(so that mass scaling applies to them)")
     _add_scene(spec, model, contacts)
     try:
         from blf_mujoco.models import check_arm
@@ -618,6 +669,52 @@ def _erd_chain(urdf: Path) -> list[str] | None:
 
 
 def erd_arms() -> dict[str, tuple[Path, list[str]]]:
+    return {k: (p, list(c)) for k, (p, c) in _erd_arms().items()}
+
+
+def build_erd(name: str, armature: float = 0.0, contacts: bool = False) -> mujoco.MjSpec:
+    """A fresh spec of the example-robot-data arm ``name`` (a key of :func:`erd_arms`)."""
+    path, chain = _erd_arms()[name]
+    spec = load_arm(path, list(chain), contacts=contacts)[0]
+    add_armature(spec, armature)
+    return spec
+
+
+def erd_limits(name: str) -> dict[str, np.ndarray]:
+    """The URDF limits of the example-robot-data arm ``name`` (:meth:`ArmLimits.as_dict`)."""
+    path, chain = _erd_arms()[name]
+    return load_arm(path, list(chain))[1].as_dict()
+
+
+def add_armature(spec: mujoco.MjSpec, armature: float) -> None:
+    """Add ``armature`` (kg m^2, or kg for slides) to every joint of an imported arm."""
+    if armature:
+        for j in spec.joints:
+            j.armature = j.armature + armature
+
+
+class FileArmParams(StrictModel):
+    """``[model.params]`` of an arm imported from a file (see :func:`load_arm`)."""
+
+    file: str  # an MJCF (.xml) or URDF (.urdf) file
+    joints: list[str] | None = None  # the actuated chain, base to tip (default: every hinge/slide)
+    lock: dict[str, float] = {}  # other joints held at these values (rad or m); the rest are welded
+    armature: NonNegativeFloat = 0.0  # kg m^2, added to every chosen joint
+    contacts: bool = False
+
+
+def build_file_arm(p: FileArmParams) -> mujoco.MjSpec:
+    spec = load_arm(p.file, p.joints, p.lock, p.contacts)[0]
+    add_armature(spec, p.armature)
+    return spec
+
+
+def file_arm_limits(p: FileArmParams) -> dict[str, np.ndarray]:
+    return load_arm(p.file, p.joints, p.lock, p.contacts)[1].as_dict()
+
+
+@lru_cache(maxsize=1)
+def _erd_arms() -> dict[str, tuple[Path, tuple[str, ...]]]:
     """Every fixed-base arm of the installed example-robot-data: name -> (URDF, arm joints).
 
     The rule: every ``*.urdf`` under the package's ``robots`` folder whose joints, once the gripper
@@ -637,5 +734,5 @@ def erd_arms() -> dict[str, tuple[Path, list[str]]]:
             continue
         chain = _erd_chain(urdf)
         if chain is not None:
-            out[urdf.stem.lower()] = (urdf, chain)
+            out[urdf.stem.lower()] = (urdf, tuple(chain))
     return out

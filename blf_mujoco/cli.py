@@ -204,6 +204,17 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_init(args) -> int:
+    from blf_mujoco import init
+    from blf_mujoco.errors import ConfigValueError
+
+    try:
+        print(init.starter(args.model))
+    except ConfigValueError as exc:
+        raise ScenarioError("init", exc.key, exc.message) from None
+    return 0
+
+
 def cmd_list(args) -> int:
     from blf_mujoco import plugins
     from blf_mujoco.scenario import shipped_scenarios
@@ -292,6 +303,10 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--address", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786")
     w.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     w.set_defaults(func=cmd_sweep)
+    i = sub.add_parser("init", parents=[common], help="print a commented starter scenario for an arm "
+                                                      "(limits, home pose, reference, gains scaled to it)")
+    i.add_argument("model", help="a registered model (blf-mujoco list)")
+    i.set_defaults(func=cmd_init)
     ls = sub.add_parser("list", parents=[common], help="list registered models, controllers, approximators, scenarios")
     ls.set_defaults(func=cmd_list)
     return p

@@ -1,0 +1,176 @@
+"""``blf-mujoco init MODEL``: a commented starter scenario for an arm, gains scaled to the arm.
+
+The hard part of using the BLF law on a new arm is its gains; this writes a scenario that runs:
+
+- the constraint box from the model's limits (URDF <limit>, MJCF range / actuatorfrcrange) where
+  it has them, else stated guesses;
+- the home pose (the model's ``home`` keyframe, else the centre of the box), and a sinusoid that
+  starts there at rest (docs/errata.md#o3) and stays well inside the box and under the velocity
+  bound;
+- BLF gains where the e2-e3 loop is stable at the control rate: k3 per joint in proportion to
+  that joint's inertia, k2 M_ii(q0) x (omega dt target) / dt, so that omega dt = 0.05 per joint (the rule
+  ``blf-mujoco check`` reports: docs/errata.md#o1), capped at a tenth of tau_d, then all scaled
+  down if the coupled loop's omega dt (sqrt(lambda_max(K2^-1 M^-1 K3^2 M^-1 K2^-1)) dt) exceeds
+  0.08;
+- the locally weighted NN with fields allocated online.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from blf_mujoco import models
+from blf_mujoco.errors import ConfigValueError
+
+OMEGA_DT_JOINT = 0.05  # target omega dt per joint (the diagonal estimate)
+OMEGA_DT_MAX = 0.08  # the coupled loop's omega dt at most
+TIMESTEP = 0.001  # s
+OMEGA_REF = 1.0  # rad/s, the reference's frequency
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{float(v):.6g}" for v in x) + "]"
+
+
+def starter(model_name: str) -> str:
+    """The TOML text of a starter scenario for a registered model (its default parameters)."""
+    from blf_mujoco import plugins
+
+    plugins.ensure("models", model_name, "MODEL")
+    if model_name not in models.model_names():
+        raise ConfigValueError("MODEL", f"unknown model {model_name!r}; known: {', '.join(models.model_names())}")
+    entry = models.get_model(model_name)
+    params = entry.params()
+    m = models.compile_nominal(entry.builder(params))
+    joints = models.check_arm(m)
+    n = len(joints)
+    notes = []
+    # A joint whose damping / inertia time constant is a few control periods makes f stiffer than
+    # the loop can follow (docs/models.md: xArm7's URDF): add rotor inertia where the model can.
+    d0 = mujoco.MjData(m)
+    mujoco.mj_forward(m, d0)
+    M0 = np.zeros((n, n))
+    mujoco.mj_fullM(m, d0, M0)
+    tau_c = np.diag(M0) / np.maximum(m.dof_damping, 1e-12)  # s
+    armature = None
+    if (tau_c < 20 * TIMESTEP).any() and "armature" in type(params).model_fields:
+        need = float(np.max(m.dof_damping * 20 * TIMESTEP - np.diag(M0)))
+        armature = float(f"{max(need, 0.0) + float(params.armature):.2g}")
+        params = params.model_copy(update={"armature": armature})
+        m = models.compile_nominal(entry.builder(params))
+        notes.append(f"damping / inertia time constants below 20 control periods: [model.params] armature = "
+                     f"{armature:g} kg m^2 added (rotor inertia the file omits)")
+    lim = models.model_limits(entry, params, m)
+    lo, hi = np.asarray(lim["lower"], float), np.asarray(lim["upper"], float)
+    vel, eff = np.asarray(lim["velocity"], float), np.asarray(lim["effort"], float)
+    ranged = np.isfinite(hi - lo) & (hi - lo > 0)
+    qc = np.where(ranged, 0.5 * (lo + hi), 0.0)
+    b1 = np.where(ranged, 0.9 * 0.5 * (hi - lo), math.pi / 2)
+    if not ranged.all():
+        notes.append(f"no position range in the model for {[j for j, r in zip(joints, ranged) if not r]}: "
+                     f"b1 = pi/2 about 0 is a guess")
+    has_v = np.isfinite(vel) & (vel > 0)
+    b2 = np.where(has_v, vel, 2.0)
+    if not has_v.all():
+        notes.append(f"no velocity limit in the model for {[j for j, h in zip(joints, has_v) if not h]}: "
+                     f"b2 = 2 rad/s is a guess")
+    d = mujoco.MjData(m)
+    key = next((k for k in range(m.nkey) if m.key(k).name == "home"), None)
+    q0 = np.array(m.key_qpos[key][:n]) if key is not None else qc.copy()
+    q0 = np.clip(q0, qc - 0.7 * b1, qc + 0.7 * b1)  # inside the box, clear of its edges
+    # The largest gravity torque over the box (sampled): a torque bound must carry it.
+    gravity = np.zeros(n)
+    for q in np.random.default_rng(0).uniform(qc - b1, qc + b1, size=(64, n)):
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        gravity = np.maximum(gravity, np.abs(d.qfrc_bias))
+    has_e = np.isfinite(eff) & (eff > 0)
+    tau_d = np.where(has_e, eff, np.maximum(3.0 * gravity, 1.0))
+    if not has_e.all():
+        notes.append(f"no effort limit in the model for {[j for j, h in zip(joints, has_e) if not h]}: "
+                     f"tau_d = 3 x the largest gravity torque in the box (at least 1 N m) is a guess")
+    # The reference: from q0 at rest, towards the box centre, inside 60 % of the box and 40 % of b2.
+    room = 0.6 * b1 - np.abs(q0 - qc)
+    amp = np.minimum.reduce([0.25 * b1, np.maximum(room, 0.0) / 2.0, 0.4 * b2 / OMEGA_REF, np.full(n, 0.5)])
+    sign = np.where(q0 > qc, -1.0, 1.0)
+    amp = sign * amp
+    offset = q0 + amp
+    # Gains: the BLF barriers, and k3 from the per-joint inertia (omega ~ k3 / (k2 M_ii)).
+    k1 = np.minimum(0.2, 0.3 * b1)
+    k2 = np.minimum(1.0, 0.5 * b2)
+    d.qpos[:] = q0  # M(q) at the home pose
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    M = np.zeros((n, n))
+    mujoco.mj_fullM(m, d, M)
+    k3 = np.minimum(OMEGA_DT_JOINT / TIMESTEP * k2 * np.diag(M), 0.1 * tau_d)
+    k3 = np.maximum(k3, 1e-3)
+    Minv = np.linalg.inv(M)
+    A = ((1.0 / k2)[:, None] * Minv * (k3**2)[None, :]) @ Minv * (1.0 / k2)[None, :]
+    omega_dt = float(np.sqrt(np.max(np.abs(np.linalg.eigvals(A))))) * TIMESTEP
+    if omega_dt > OMEGA_DT_MAX:
+        k3 = k3 * (OMEGA_DT_MAX / omega_dt)
+        omega_dt = OMEGA_DT_MAX
+    period = 2 * math.pi / OMEGA_REF
+    lines = [
+        f"# Starter scenario for the model {model_name!r} ({entry.description}), written by",
+        f"# `blf-mujoco init {model_name}`. Every number below can be changed; `blf-mujoco check` says",
+        "# whether the theorem's condition (35) holds and what omega dt the e2-e3 loop has.",
+        "# Constraint box: " + ("the model's own limits (URDF <limit> / MJCF range), 0.9 x half of each "
+                               "joint's range about its centre, the velocity and effort limits" if
+                               not notes else "the model's limits where it has them; see the notes"),
+        *[f"# NOTE: {x}" for x in notes],
+        f"# Gains: k3 per joint from its inertia at home (omega dt {OMEGA_DT_JOINT} a joint, at most 0.1 x tau_d),",
+        f"# coupled omega dt = {omega_dt:.3g} at {1 / TIMESTEP:g} Hz (docs/errata.md#o1).",
+        "",
+        "[scenario]",
+        f'name = "{model_name.replace(":", "_").replace(".", "_")}_starter"',
+        f'description = "starter scenario for {model_name}: a sinusoid from home at rest, the BLF law with an online LWNN"',
+        "",
+        "[model]",
+        f'name = "{model_name}"',
+        *([f"params = {{armature = {armature:g}}}   # kg m^2, see the note above"] if armature is not None else []),
+        "",
+        "[sim]",
+        f"t_end = {3 * period:.8g}        # s, three periods of y_d",
+        f"timestep = {TIMESTEP}",
+        "",
+        "[initial]",
+        f"q = {_fmt(q0)}   # rad, the home pose",
+        "qd = 0.0",
+        "",
+        "[constraints]",
+        f"q_center = {_fmt(qc)}   # rad",
+        f"b1 = {_fmt(b1)}   # rad, |q - q_center| <= b1",
+        f"b2 = {_fmt(b2)}   # rad/s",
+        f"tau_d = {_fmt(tau_d)}   # N m",
+        "",
+        "[reference]                # y_d = offset + A sin(t - pi/2): starts at q(0), at rest",
+        'kind = "sinusoid"',
+        f"amplitude = {_fmt(amp)}   # rad",
+        f"omega = {OMEGA_REF}        # rad/s",
+        "phase = -1.5707963267948966",
+        f"offset = {_fmt(offset)}   # rad",
+        "",
+        "[controller]",
+        'kind = "blf"',
+        "lambda1 = 2.0",
+        "lambda2 = 5.0",
+        "lambda3 = 7.0",
+        f"k1 = {_fmt(k1)}   # rad, barrier on e1",
+        f"k2 = {_fmt(k2)}   # rad/s, barrier on e2",
+        f"k3 = {_fmt(k3)}   # N m, barrier on e3: from each joint's inertia (module docstring)",
+        "",
+        "[controller.approximator]",
+        'kind = "lwnn"',
+        'layout = "online"          # fields allocated where the state goes',
+        "mu = 0.4",
+        "eta = 1000.0",
+        "c_theta = 1000.0",
+        "",
+    ]
+    return "\n".join(lines)
