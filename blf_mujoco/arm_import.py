@@ -27,7 +27,10 @@ per joint with gear 1, in joint order):
 5. Contacts are disabled unless ``contacts`` is true; a light, a ``side`` camera and a floor are
    added when the file has none; RK4 becomes Euler (the plant does not support RK4); URDFs get
    timestep 1 ms and Euler, like :mod:`blf_mujoco.robots`.
-6. Every keyframe is restricted to the chosen joints (qpos, qvel; ctrl and act cleared); a ``home``
+6. Every body's compiled mass and inertia is written into the spec as an explicit inertial (also
+   those MuJoCo derives from geoms), so :func:`models.scale_masses` (``[nominal] mass_scale``)
+   scales all of them.
+7. Every keyframe is restricted to the chosen joints (qpos, qvel; ctrl and act cleared); a ``home``
    keyframe is kept: the file's ``home``, else its first keyframe, else q = 0 clamped into the
    joint ranges.
 
@@ -39,6 +42,7 @@ from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -327,8 +331,8 @@ def _add_scene(spec: mujoco.MjSpec, model: mujoco.MjModel, contacts: bool) -> No
 # ---------------------------------------------------------------------------------------------
 
 
-def load_arm(path, joints=None, lock=None, contacts: bool = False
-             ) -> tuple[mujoco.MjSpec, ArmLimits, list[str]]:
+def load_arm(path: str | Path, joints: Sequence[str] | None = None, lock: Mapping[str, float] | None = None,
+             contacts: bool = False) -> tuple[mujoco.MjSpec, ArmLimits, list[str]]:
     """An arm from any MJCF (.xml) or URDF (.urdf) file: the spec (ready for models.compile_plant /
     compile_nominal), its limits, and the report lines (what was removed, locked or replaced)."""
     path = Path(path)

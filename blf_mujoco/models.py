@@ -123,6 +123,27 @@ for _name, _desc in (("panda", "Franka Panda (7 DOF) from example-robot-data, fi
     register_model(_name, _desc, RobotParams, limits=lambda p, _n=_name: _robot_limits(_n))(_robot(_name))
 
 
+def _erd(name: str) -> Callable[[StrictModel], mujoco.MjSpec]:
+    def build(params: RobotParams) -> mujoco.MjSpec:
+        from blf_mujoco import arm_import
+
+        return arm_import.build_erd(name, armature=params.armature, contacts=params.contacts)
+
+    return build
+
+
+def _register_imported_arms() -> None:
+    """Every fixed-base arm of the installed example-robot-data (``erd_<file>``), and ``file``: an
+    arm from any MJCF or URDF file (blf_mujoco/arm_import.py)."""
+    from blf_mujoco import arm_import
+
+    for name, (path, chain) in arm_import.erd_arms().items():
+        register_model(f"erd_{name}", f"{path.stem} ({len(chain)} DOF) from example-robot-data, gripper removed",
+                       RobotParams, limits=lambda p, _n=name: arm_import.erd_limits(_n))(_erd(name))
+    register_model("file", "an arm from an MJCF or URDF file ([model.params] file, joints, lock)",
+                   arm_import.FileArmParams, limits=arm_import.file_arm_limits)(arm_import.build_file_arm)
+
+
 class SerialArmParams(StrictModel):
     """The parametric serial arm (``model.name = "serial_arm"``)."""
 
@@ -312,3 +333,6 @@ def check_arm(model: mujoco.MjModel) -> list[str]:
             raise ValueError(f"joint {i} has no name")
         names.append(name)
     return names
+
+
+_register_imported_arms()

@@ -329,6 +329,11 @@ def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
 def _resolve_paths(table: dict, folder: Path) -> None:
     """Files a reference kind names (its ``path_fields``), given relative to the scenario file,
     become absolute (so a resolved copy of the scenario reruns from anywhere)."""
+    model = table.get("model")
+    if isinstance(model, dict) and isinstance(model.get("params"), dict):  # an arm from a file
+        value = model["params"].get("file")
+        if isinstance(value, str) and value and not Path(value).is_absolute() and (folder / value).exists():
+            model["params"]["file"] = str((folder / value).resolve())
     ref = table.get("reference")
     if not isinstance(ref, dict) or ref.get("kind") not in reference_kinds():
         return
