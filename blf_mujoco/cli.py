@@ -85,7 +85,7 @@ def cmd_run(args) -> int:
     scn = scenario.load(args.scenario, args.set + _video_overrides(args))
     res = scenario.resolve(scn)
     out = Path(args.out) if args.out else Path("runs") / res.cfg.scenario.name
-    outputs.check_output_path(out, "--out", scn.source, folder=True)  # before anything runs
+    outputs.check_output_path(out, "--out", scn.source, folder=True, replaces=True)  # before anything runs
     if res.cfg.video.enabled and Path(res.cfg.video.file).is_absolute():
         outputs.check_output_path(Path(res.cfg.video.file), "--video", scn.source, folder=False)
     setup = runner.build(res)
@@ -336,8 +336,17 @@ def _load_plugins(specs: list[str]) -> None:
             raise ScenarioError("--plugin", spec, f"cannot import: {type(exc).__name__}: {why}") from None
 
 
+def _sigterm(signum, frame):  # SIGTERM is handled as Ctrl-C: outputs are aborted, not left half written
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _sigterm)
     failed = _mujoco_import_error()
     if failed:
         print(f"error: {failed}", file=sys.stderr)

@@ -42,7 +42,8 @@ class Acc(NamedTuple):
     f_count: np.ndarray  # (1,) int64: settled rows with f_hat
     f_mean: np.ndarray  # (n,) Welford's running mean of f
     f_m2: np.ndarray  # (n,) and sum of squared deviations
-    ft_sq: np.ndarray  # (n,) sum of (f - f_hat)^2 (NaN propagates, as a plain mean does)
+    ft_sq: np.ndarray  # (n,) sum of (f - f_hat)^2 over the rows where it is defined
+    ft_cnt: np.ndarray  # (n,) int64, those rows
     win_sq: np.ndarray  # (MAX_PERIODS, 2, n): per reference period, e1 and f - f_hat
     win_cnt: np.ndarray  # (MAX_PERIODS, 2, n) int64
     win_seen: np.ndarray  # (MAX_PERIODS,) bool
@@ -89,7 +90,7 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
     n = tau_bound.shape[0]
     rms_sq, rms_cnt, maxabs, sc = acc.rms_sq, acc.rms_cnt, acc.maxabs, acc.scalars
     viol, near, margin, margin_rows, sat = acc.viol, acc.near, acc.margin, acc.margin_rows, acc.sat
-    f_count, f_mean, f_m2, ft_sq = acc.f_count, acc.f_mean, acc.f_m2, acc.ft_sq
+    f_count, f_mean, f_m2, ft_sq, ft_cnt = acc.f_count, acc.f_mean, acc.f_m2, acc.ft_sq, acc.ft_cnt
     win_sq, win_cnt, win_seen = acc.win_sq, acc.win_cnt, acc.win_seen
     ct, cq, cqd, cyd, ctau, cf = c.t, c.q, c.qd, c.yd, c.tau_cmd, c.f
     ce2, ce3, cfh, cme3, cna, cnf = c.e2, c.e3, c.f_hat, c.minv_e3, c.n_active, c.n_fields
@@ -154,7 +155,9 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
                 delta = f - f_mean[i]
                 f_mean[i] += delta / cnt
                 f_m2[i] += delta * (f - f_mean[i])
-                ft_sq[i] += ft * ft
+                if ft == ft:  # a breach row's f_hat is NaN: skipped, as in the rms
+                    ft_sq[i] += ft * ft
+                    ft_cnt[i] += 1
         if period > 0.0:
             p = math.floor(t / period)
             if t < p * period:  # the window [p P, (p + 1) P) exactly
@@ -219,7 +222,7 @@ class Accumulator:
         windows = MAX_PERIODS if period is not None else 1
         self.acc = Acc(rms_sq=np.zeros((5, n)), rms_cnt=zi(5, n), maxabs=np.full((7, n), -np.inf),
                        viol=zi(nc, n), near=zi(nc, n), margin=np.full((nc, n), np.inf), margin_rows=zi(nc),
-                       sat=zi(n), f_count=zi(1), f_mean=np.zeros(n), f_m2=np.zeros(n), ft_sq=np.zeros(n),
+                       sat=zi(n), f_count=zi(1), f_mean=np.zeros(n), f_m2=np.zeros(n), ft_sq=np.zeros(n), ft_cnt=zi(n),
                        win_sq=np.zeros((windows, 2, n)), win_cnt=zi(windows, 2, n),
                        win_seen=np.zeros(windows, dtype=np.bool_), scalars=np.zeros(5))
 
@@ -277,7 +280,8 @@ class Accumulator:
             m["rms_f_tilde_settled"] = _lst(rms[2])
             with np.errstate(divide="ignore", invalid="ignore"):
                 var = a.f_m2 / count if count else np.full(self.n, np.nan)
-                m["nmse_f_settled"] = _lst((a.ft_sq / count) / var) if count else _lst(var)
+                mse = np.where(a.ft_cnt > 0, a.ft_sq / np.maximum(a.ft_cnt, 1), np.nan)
+                m["nmse_f_settled"] = _lst(mse / var) if count else _lst(var)
             if "minv_e3" in self.signals:
                 # e2' contains f - f_hat + M^-1 e3: e3 also carries part of f (docs/errata.md#o2).
                 m["rms_f_tilde_eff_settled"] = _lst(rms[3])

@@ -26,7 +26,7 @@ import numpy as np
 from blf_mujoco.loop import LOOP_SIGNALS
 
 #: Largest preview kept for the plots (bytes).
-PREVIEW_BYTES = 32 * 2**20
+PREVIEW_BYTES = 8 * 2**20
 #: Integer columns (counters from the approximator).
 COUNTERS = ("n_active", "n_fields")
 
@@ -112,28 +112,40 @@ class DiskSink:
         if self._file is not None:
             self._file.close()
         width = self.layout.width
-        data = (np.memmap(self._raw, dtype=np.float64, mode="r", shape=(self.rows, width))
-                if self.rows else np.zeros((0, width)))
+        names = [name for name in self.layout.slices if name not in self.drop]
+        # One pass over the rows with plain reads (nothing mapped: memory stays one chunk), each
+        # column appended to a file of its own; then each of those streamed into the archive.
+        parts = {name: open(self.folder / f".{name}.col", "wb") for name in names}  # noqa: SIM115
+        try:
+            if self.rows:
+                with open(self._raw, "rb") as src:
+                    while chunk := src.read(self._CHUNK * width * 8):
+                        rows = np.frombuffer(chunk, dtype=np.float64).reshape(-1, width)
+                        for name in names:
+                            col = rows[:, self.layout.slices[name]]
+                            col = col.astype(np.int64) if name in COUNTERS else col
+                            parts[name].write(np.ascontiguousarray(col).tobytes())
+        finally:
+            for f in parts.values():
+                f.close()
+        self._raw.unlink(missing_ok=True)
         path = self.folder / "timeseries.npz"
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
             for name, x in extra.items():
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, np.asarray(x), allow_pickle=False)
-            for name, sl in self.layout.slices.items():
-                if name in self.drop:
-                    continue
+            for name in names:
+                sl = self.layout.slices[name]
                 integer = name in COUNTERS
                 tail = () if isinstance(sl, int) else (sl.stop - sl.start,)
                 header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.int64 if integer else np.float64)),
                           "fortran_order": False, "shape": (self.rows,) + tail}
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                col_path = self.folder / f".{name}.col"
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f, open(col_path, "rb") as src:
                     np.lib.format.write_array_header_2_0(f, header)
-                    for r0 in range(0, self.rows, self._CHUNK):
-                        col = data[r0: r0 + self._CHUNK, sl]
-                        f.write(np.ascontiguousarray(col.astype(np.int64) if integer else col).tobytes())
-        del data
-        if self._raw.exists():
-            self._raw.unlink()
+                    while chunk := src.read(1 << 22):
+                        f.write(chunk)
+                col_path.unlink()
         return np.load(path)
 
     def abort(self) -> None:

@@ -209,13 +209,22 @@ def _check_dense(ref: Reference, t_end: float, dt: float):
 
 def _reference_check(self: Reference, t_end: float, q_center, b1, b2, dt: float) -> list[tuple[str, str]]:
     """:meth:`Reference.check`."""
+    with np.errstate(all="ignore"):  # non-finite samples are reported as a problem, not warned about
+        return _reference_check_samples(self, t_end, q_center, b1, b2, dt)
+
+
+def _reference_check_samples(self: Reference, t_end: float, q_center, b1, b2, dt: float) -> list[tuple[str, str]]:
     n = self.n
     q_center = np.broadcast_to(np.asarray(q_center, float), (n,))
     b1 = np.broadcast_to(np.asarray(b1, float), (n,))
     b2 = np.broadcast_to(np.asarray(b2, float), (n,))
     worst_q, worst_v = np.full(n, -np.inf), np.full(n, -np.inf)
     at_q, at_v = np.zeros(n), np.zeros(n)
-    for t, yd, yd_dot, _ in _check_dense(self, t_end, dt):
+    for t, yd, yd_dot, yd_ddot in _check_dense(self, t_end, dt):
+        bad = ~(np.isfinite(yd) & np.isfinite(yd_dot) & np.isfinite(yd_ddot))
+        if bad.any():  # e.g. a degenerate table: NaN would pass every comparison below
+            r, j = np.argwhere(bad)[0]
+            return [(self.check_key, f"y_d[{j}] or its derivatives are not finite at t = {t[r]:.4g} s")]
         dq = np.abs(yd - q_center)
         dv = np.abs(yd_dot)
         for arr, worst, at in ((dq, worst_q, at_q), (dv, worst_v, at_v)):
@@ -615,4 +624,5 @@ def _build_waypoints(p: WaypointsRefCfg, n: int) -> Reference:
                     path_fields=("file",))
 def _build_table(p: TableRefCfg, n: int) -> Reference:
     t, q = load_table(p.file, n)
-    return Table(t, q, p.boundary)
+    with np.errstate(all="ignore"):  # a degenerate table gives non-finite values: check() says so, once
+        return Table(t, q, p.boundary)

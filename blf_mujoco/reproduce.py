@@ -260,6 +260,10 @@ def models_page(docs: Path) -> Path:
     ]
     compiled = {}
     for name in models.model_names():
+        try:
+            models.get_model(name).params()
+        except ValueError:  # a model that needs parameters (``file``): nothing to show by default
+            continue
         m = models.compile_nominal(models.get_model(name).builder())
         compiled[name] = m
         lines.append(f"| `{name}` | {m.nv} | {m.nbody - 1} | {m.nmesh} | {models.get_model(name).description} |")

@@ -141,7 +141,7 @@ def test_reproduce_writes_the_models_and_reproduction_pages(tmp_path, capsys):
     text = (docs / "models.md").read_text()
     assert text.startswith("# Models\n")
     table = dict(re.findall(r"^\| `(\w+)` \| (\d+) \|", text, flags=re.M))
-    assert set(table) == set(models.model_names())
+    assert set(table) == set(models.model_names()) - {"file"}  # "file" needs a file: no default to show
     for name, joints in table.items():
         if name in ("one_link", "two_link", "ur5", "panda", "xarm7"):
             assert int(joints) == {"one_link": 1, "two_link": 2, "ur5": 6, "panda": 7, "xarm7": 7}[name], name

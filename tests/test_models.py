@@ -47,7 +47,7 @@ def test_nominal_model_mass_scale_scales_M():
     np.testing.assert_allclose(nom.solve(np.array([2.6]), out), [2.0], rtol=1e-12)
 
 
-@pytest.mark.parametrize("name", models.model_names())
+@pytest.mark.parametrize("name", [m for m in models.model_names() if m != "file"])  # "file" needs a file
 def test_every_model_steps_one_second_without_warning(name):
     spec = models.get_model(name).builder()
     probe = models.compile_nominal(models.get_model(name).builder())

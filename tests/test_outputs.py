@@ -108,3 +108,64 @@ def test_a_video_is_whole_or_absent(tmp_path):
     with pytest.raises(RuntimeError, match="observer failed"):
         runner.simulate(setup, observers=(video.recorder_for(setup, None), _Boom()))
     assert _files(tmp_path) == ["clip.mp4", "run"]
+
+
+def test_a_folder_that_is_not_a_runs_is_never_replaced(tmp_path, capsys, monkeypatch):
+    keep = tmp_path / "mine"
+    (keep / "sub").mkdir(parents=True)
+    (keep / "notes.txt").write_text("precious")
+    assert cli.main(["run", "paper_one_link", *SHORT, "--quiet", "--out", str(keep)]) == 2
+    assert "not a run's outputs" in capsys.readouterr().err
+    assert (keep / "notes.txt").read_text() == "precious" and (keep / "sub").is_dir()
+    monkeypatch.chdir(keep)
+    for out in (".", "..", str(Path.home())):
+        assert cli.main(["run", "paper_one_link", *SHORT, "--quiet", "--out", out]) == 2
+        assert "current folder" in capsys.readouterr().err
+    assert sorted(p.name for p in keep.iterdir()) == ["notes.txt", "sub"]
+
+
+def test_symbolic_links_are_followed_or_refused(tmp_path, capsys):
+    real = tmp_path / "real"
+    link = tmp_path / "link"
+    real.mkdir()
+    link.symlink_to(real, target_is_directory=True)
+    assert cli.main(["run", "paper_one_link", *SHORT, "--quiet", "--out", str(link)]) == 0
+    assert link.is_symlink() and (real / "metrics.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]  # no staging or old folder
+    dangling = tmp_path / "dangling"
+    dangling.symlink_to(tmp_path / "nowhere")
+    assert cli.main(["run", "paper_one_link", *SHORT, "--quiet", "--out", str(dangling)]) == 2
+    assert "symbolic link to nothing" in capsys.readouterr().err
+
+
+def test_sigterm_leaves_no_staging_and_a_killed_runs_staging_is_cleaned(tmp_path):
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "blf_mujoco", "run", "paper_one_link_corrected", "--set", "sim.t_end=3000",
+           "--set", "output.plots=false", "--out", str(out), "--quiet"]
+    for sig, code in ((signal.SIGTERM, 130), (signal.SIGKILL, -9)):
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.time() + 60
+        while time.time() < deadline and not list(tmp_path.glob(".run.tmp-*/.rows.raw")):
+            time.sleep(0.2)
+        assert list(tmp_path.glob(".run.tmp-*")), "the run did not start streaming"
+        os.kill(proc.pid, sig)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == code, err
+    left = list(tmp_path.glob(".run.tmp-*"))
+    assert len(left) == 1  # only the SIGKILLed run's: SIGTERM cleaned up after itself
+    assert cli.main(["run", "paper_one_link", *SHORT, "--quiet", "--out", str(out)]) == 0
+    assert _files(tmp_path) == ["run"]  # the dead run's staging was removed by the next run
+
+
+def test_a_degenerate_table_reference_is_refused_on_its_file(tmp_path, capsys):
+    table = tmp_path / "tiny.csv"
+    table.write_text("t,q1\n0,0\n1e-300,0.1\n2,0.2\n")
+    assert cli.main(["run", "paper_one_link", "--quiet", "--out", str(tmp_path / "r"), "--set", "initial.q=0",
+                     "--set", "initial.qd=0", "--set", 'controller={kind="pd", kp=50.0, kd=5.0}',
+                     "--set", f'reference={{kind="table", file="{table}"}}']) == 2
+    err = capsys.readouterr().err
+    assert "reference.file" in err and "not finite" in err and not (tmp_path / "r").exists()
