@@ -209,7 +209,8 @@ def cmd_init(args) -> int:
     from blf_mujoco.errors import ConfigValueError
 
     try:
-        print(init.starter(args.model))
+        joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
+        print(init.starter(args.model, joints))
     except ConfigValueError as exc:
         raise ScenarioError("init", exc.key, exc.message) from None
     return 0
@@ -305,7 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=cmd_sweep)
     i = sub.add_parser("init", parents=[common], help="print a commented starter scenario for an arm "
                                                       "(limits, home pose, reference, gains scaled to it)")
-    i.add_argument("model", help="a registered model (blf-mujoco list)")
+    i.add_argument("model", help="a registered model (blf-mujoco list), or an arm file (.xml MJCF, .urdf)")
+    i.add_argument("--joints", metavar="A,B,...", help="an arm file's actuated chain, base to tip (default: every "
+                                                       "hinge/slide joint; the others are removed)")
     i.set_defaults(func=cmd_init)
     ls = sub.add_parser("list", parents=[common], help="list registered models, controllers, approximators, scenarios")
     ls.set_defaults(func=cmd_list)

@@ -35,17 +35,33 @@ def _fmt(x) -> str:
     return "[" + ", ".join(f"{float(v):.6g}" for v in x) + "]"
 
 
-def starter(model_name: str) -> str:
-    """The TOML text of a starter scenario for a registered model (its default parameters)."""
+def starter(model_name: str, joints: list[str] | None = None) -> str:
+    """The TOML text of a starter scenario for a registered model (its default parameters), or for
+    an arm file (MJCF ``.xml`` or URDF ``.urdf``: model ``file``, with ``joints`` the chain)."""
+    from pathlib import Path
+
     from blf_mujoco import plugins
 
+    file_params = None
+    if model_name.lower().endswith((".xml", ".urdf")):
+        path = Path(model_name)
+        if not path.is_file():
+            raise ConfigValueError("MODEL", f"no such file: {model_name}")
+        file_params = {"file": str(path.resolve()), **({"joints": list(joints)} if joints else {})}
+        model_name = "file"
+    elif joints:
+        raise ConfigValueError("--joints", "chooses the chain of an arm file (.xml or .urdf), not of a registered model")
     plugins.ensure("models", model_name, "MODEL")
     if model_name not in models.model_names():
         raise ConfigValueError("MODEL", f"unknown model {model_name!r}; known: {', '.join(models.model_names())}")
     entry = models.get_model(model_name)
-    params = entry.params()
+    try:
+        params = entry.params(**file_params) if file_params is not None else entry.params()
+        entry.builder(params)
+    except ValueError as exc:  # the importer's one line (an unknown joint, a floating base, ...)
+        raise ConfigValueError("MODEL", str(exc).strip().splitlines()[-1]) from None
     m = models.compile_nominal(entry.builder(params))
-    joints = models.check_arm(m)
+    joints = joints_chosen = models.check_arm(m)
     n = len(joints)
     notes = []
     # A joint whose damping / inertia time constant is a few control periods makes f stiffer than
@@ -117,8 +133,10 @@ def starter(model_name: str) -> str:
         omega_dt = OMEGA_DT_MAX
     period = 2 * math.pi / OMEGA_REF
     lines = [
-        f"# Starter scenario for the model {model_name!r} ({entry.description}), written by",
-        f"# `blf-mujoco init {model_name}`. Every number below can be changed; `blf-mujoco check` says",
+        (f"# Starter scenario for the arm in {file_params['file']}, written by" if file_params else
+         f"# Starter scenario for the model {model_name!r} ({entry.description}), written by"),
+        f"# `blf-mujoco init {file_params['file'] if file_params else model_name}`. Every number below can be "
+        "changed; `blf-mujoco check` says",
         "# whether the theorem's condition (35) holds and what omega dt the e2-e3 loop has.",
         "# Constraint box: " + ("the model's own limits (URDF <limit> / MJCF range), 0.9 x half of each "
                                "joint's range about its centre, the velocity and effort limits" if
@@ -128,12 +146,18 @@ def starter(model_name: str) -> str:
         f"# coupled omega dt = {omega_dt:.3g} at {1 / TIMESTEP:g} Hz (docs/errata.md#o1).",
         "",
         "[scenario]",
-        f'name = "{model_name.replace(":", "_").replace(".", "_")}_starter"',
-        f'description = "starter scenario for {model_name}: a sinusoid from home at rest, the BLF law with an online LWNN"',
+        f'name = "{(Path(file_params["file"]).stem if file_params else model_name).replace(":", "_").replace(".", "_")}_starter"',
+        f'description = "starter scenario for {Path(file_params["file"]).name if file_params else model_name}: '
+        'a sinusoid from home at rest, the BLF law with an online LWNN"',
         "",
         "[model]",
         f'name = "{model_name}"',
-        *([f"params = {{armature = {armature:g}}}   # kg m^2, see the note above"] if armature is not None else []),
+        *([f"params = {{armature = {armature:g}}}   # kg m^2, see the note above"] if armature is not None
+          and file_params is None else []),
+        *(["", "[model.params]", f'file = "{file_params["file"]}"',
+           f"joints = [{', '.join(repr(j).replace(chr(39), chr(34)) for j in joints_chosen)}]   # base to tip",
+           *([f"armature = {armature:g}   # kg m^2, see the note above"] if armature is not None else [])]
+          if file_params is not None else []),
         "",
         "[sim]",
         f"t_end = {3 * period:.8g}        # s, three periods of y_d",
