@@ -193,7 +193,7 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
         'kind = "lwnn"',
         'layout = "online"          # fields allocated where the state goes',
         "mu = 0.4",
-        "eta = 1000.0",
+        "eta = 300.0               # learning rate (29): lower than panda_sine's 1000, which overshoots on some arms",
         "c_theta = 1000.0",
         "",
     ]

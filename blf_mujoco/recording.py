@@ -83,6 +83,27 @@ def split(rows: np.ndarray, layout: Layout, drop=()) -> dict[str, np.ndarray]:
     return out
 
 
+class NullSink:
+    """Keeps no rows: the metrics only (a sweep point without ``keep_timeseries``)."""
+
+    keeps_rows = False
+
+    def __init__(self, layout: Layout | None = None, drop=()):
+        self.layout = layout
+
+    def bind(self, layout: Layout, drop: set[str]) -> None:
+        self.layout = layout
+
+    def append(self, rows: np.ndarray) -> None:
+        pass
+
+    def finish(self, extra: dict[str, np.ndarray]) -> Mapping[str, np.ndarray]:
+        return {}
+
+    def abort(self) -> None:
+        pass
+
+
 class DiskSink:
     """The kept rows streamed to ``folder`` (raw record rows appended to one file, block by
     block); :meth:`finish` writes ``timeseries.npz`` (deflated, as ``numpy.savez_compressed``)
@@ -183,14 +204,16 @@ class Recorder:
         if not m:
             return
         self.accumulator.update(rows)
-        if self.every == 1:
+        if not getattr(self.sink, "keeps_rows", True):
+            kept = rows[:0]
+        elif self.every == 1:
             kept = rows.copy()
         else:
             keep = (k0 + np.arange(m)) % self.every == 0
             if last:
                 keep[-1] = True
             kept = rows[keep]
-        if len(kept):
+        if len(kept) and getattr(self.sink, "keeps_rows", True):
             self.sink.append(kept)
             self._add_preview(kept)
         self.rows_seen += m

@@ -103,6 +103,31 @@ class Sinusoid(Reference):
     def bounds(self):
         return np.abs(self.offset) + np.abs(self.amplitude), np.abs(self.amplitude * self.omega)
 
+    def check(self, t_end: float, q_center, b1, b2, dt: float | None = None) -> list[tuple[str, str]]:
+        """Closed form: max abs(y_d - q_center) = abs(offset - q_center) + abs(amplitude) and max
+        abs(y_d') = abs(amplitude omega) (reached within the horizon or not: the bound is kept)."""
+        if not (np.isfinite(self.amplitude).all() and np.isfinite(self.omega).all()
+                and np.isfinite(self.offset).all() and np.isfinite(self.phase).all()):
+            return super().check(t_end, q_center, b1, b2, dt)
+        n = self.n
+        q_center = np.broadcast_to(np.asarray(q_center, float), (n,))
+        b1, b2 = np.broadcast_to(np.asarray(b1, float), (n,)), np.broadcast_to(np.asarray(b2, float), (n,))
+        dq = np.abs(self.offset - q_center) + np.abs(self.amplitude)
+        dv = np.abs(self.amplitude * self.omega)
+        moving = self.amplitude != 0
+        if (t_end * np.abs(self.omega[moving]) < 2 * np.pi).any():  # less than a period: sample it
+            return super().check(t_end, q_center, b1, b2, dt)
+        problems = []
+        for j in range(n):
+            if not dq[j] <= b1[j]:
+                problems.append((self.check_key, f"y_d[{j}] leaves the position box: abs(y_d - q_center) reaches "
+                                                 f"{dq[j]:.4g} > b1 = {b1[j]:.4g} rad"))
+        for j in range(n):
+            if not dv[j] <= b2[j]:
+                problems.append((self.check_key, f"y_d'[{j}] exceeds the velocity bound: abs(y_d') reaches "
+                                                 f"{dv[j]:.4g} > b2 = {b2[j]:.4g} rad/s"))
+        return problems
+
     def period(self):
         moving = (self.amplitude != 0) & (self.omega != 0)
         if not moving.any():

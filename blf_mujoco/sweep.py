@@ -216,7 +216,9 @@ def run_point(base: str, overrides: list[str], run_dir: str, point: dict[str, An
         error = {"status": "invalid", "error": f"{exc.key}: {exc.message}"}
         _atomic_write(run_dir / "error.json", json.dumps(error, indent=2) + "\n")
         return row(point, run_dir.name, None, error["error"])
-    result = runner.simulate(setup)
+    from blf_mujoco.recording import NullSink
+
+    result = runner.simulate(setup, sink=None if keep_timeseries else NullSink())  # metrics only
     if keep_timeseries:
         import numpy as _np
 
@@ -440,7 +442,7 @@ def _connect_dask(address: str | None):
 # ------------------------------------------------------------------------------ running points
 class _Points:
     """Runs the points to do and hands each row to ``on_row``: the local pool with at most
-    ``workers`` points in flight, recreated when a worker dies, or a Dask executor."""
+    2 x ``workers`` points in flight, recreated when a worker dies, or a Dask executor."""
 
     def __init__(self, cfg: SweepCfg, base: Path, on_row: Callable[[dict], None]):
         self.cfg, self.base, self.on_row = cfg, base, on_row
@@ -487,7 +489,7 @@ class _Points:
             ex = self._new_pool(workers)
             pending: dict = {}
             while queue or pending:
-                while queue and len(pending) < workers:
+                while queue and len(pending) < 2 * workers:  # one queued behind each running point
                     item = queue.popleft()
                     pending[self._submit(ex, item)] = item
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)

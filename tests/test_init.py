@@ -9,7 +9,6 @@ ARMS = [m for m in models.model_names() if models.get_model(m).build.__module__.
 #: Starter scenarios that do not hold yet (the closing note of the issue says why).
 KNOWN = {
     "erd_so100": "light links (M_ii ~ 1e-3 kg m^2) against gravity: e2 reaches k2 within 5 ms at 1 kHz",
-    "erd_talos_left_arm": "the shoulder's commanded torque passes tau_d (22.3 N m) on 46 steps",
 }
 
 
