@@ -239,6 +239,21 @@ def lwnn_evaluate(X, offset, scale, centers, mu2, theta, nf, mu2_new, allocate, 
 
 
 @njit(cache=True)
+def anti_windup(xi, tau, tau_d, enabled, out):
+    """The learning signal the approximator's update gets: xi, with the joints whose commanded
+    torque is beyond tau_d (the motor clamps it) set to 0 when ``enabled`` (conditional integration:
+    no learning from a torque that was not applied). Returns the number of joints masked."""
+    masked = 0
+    for i in range(xi.shape[0]):
+        if enabled and not abs(tau[i]) <= tau_d[i]:
+            out[i] = 0.0
+            masked += 1
+        else:
+            out[i] = xi[i]
+    return masked
+
+
+@njit(cache=True)
 def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
     """theta_k += dt eta wbar_k phi_k xi^T for the active fields, then Proj (30) as a clip."""
     n_out = xi.shape[0]

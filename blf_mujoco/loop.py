@@ -136,6 +136,9 @@ class BLFLaw(NamedTuple):
     minv_e3: np.ndarray
     u: np.ndarray
     f_hat: np.ndarray
+    tau_d: np.ndarray  # N m, the motors' bound (anti-windup)
+    anti_windup: bool  # no NN update on the joints whose command is beyond tau_d
+    xi_update: np.ndarray  # the learning signal the update gets (xi, masked by anti-windup)
 
 
 class NNView(NamedTuple):
@@ -172,7 +175,7 @@ def _placeholder_law() -> tuple[BLFLaw, NominalView, NNView]:
     z = np.zeros(1)
     law = BLFLaw(lambda1=z, k1=z, k2=z, k3=z, lambda2=0.0, decay=0.0, k3dt=z, e1=z, alpha1=z, e2=z,
                  alpha1_dot=z, xi=z, s=z, X=np.zeros(2), v=z, tau_r=z, e3_state=z, e3=z, minv_e3=z, u=z,
-                 f_hat=z)
+                 f_hat=z, tau_d=z, anti_windup=False, xi_update=np.zeros(1))
     return law, NominalView(m=0, d=0, qpos=z, M=np.zeros((1, 1))), no_nn(1)
 
 
@@ -261,6 +264,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     decay, k3dt, e3_state = law.decay, law.k3dt, law.e3_state
     e1, alpha1, e2, alpha1_dot, xi, s, X = law.e1, law.alpha1, law.e2, law.alpha1_dot, law.xi, law.s, law.X
     v, tau_r, e3, minv_e3, u, f_hat = law.v, law.tau_r, law.e3, law.minv_e3, law.u, law.f_hat
+    tau_d, anti_windup, xi_update = law.tau_d, law.anti_windup, law.xi_update
     nm, nd, nqpos, nM = nom.m, nom.d, nom.qpos, nom.M
     nn_on, nf = nn.kind == 1, nn.nf
     n = qpos.shape[0]
@@ -292,7 +296,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                                    xi, minv_e3, u, k3_, decay, k3dt)
                 if nn_on:
                     t0 = kernels.monotonic_ns(clock)
-                    kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi, nn.dt_eta, nn.c_theta)
+                    kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)
+                    kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update, nn.dt_eta, nn.c_theta)
                     nn_ns[0] += kernels.monotonic_ns(clock) - t0
                 counts[0] = na
             counts[1] = nf[0] if nn_on else 0

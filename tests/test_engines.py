@@ -36,6 +36,9 @@ CASES = [
     ("two_link_sine", ["sim.t_end=1.5", "metrics.settle_time=0.5"]),  # n = 2, a 3^4 grid LWNN
     ("panda_sine", ["sim.t_end=1.5", "metrics.settle_time=0.5", "sensor.qd_noise=0.001",
                     "sensor.actuation_delay=1"]),  # n = 7, online LWNN
+    # anti-windup while a payload saturates the motor
+    ("paper_one_link_corrected", ["sim.t_end=3", "plant.payload.mass=0.3", "plant.payload.offset=[1.0, 0.0, 0.0]",
+                                  "controller.anti_windup=true"]),
     # a run longer than one block of the loop (4096 steps), recorded every 7th step
     ("paper_one_link_corrected", ["sim.t_end=9.5", "output.record_every=7"]),
 ]
@@ -242,3 +245,15 @@ def test_signals_are_read_through_the_interface_at_every_step():
     r = runner.simulate(setup)
     np.testing.assert_array_equal(r.series["k"][:, 0], np.arange(1, 21))
     assert loop.LOOP_SIGNALS[0] == "q"
+
+
+def test_anti_windup_keeps_f_hat_bounded_while_the_motor_saturates():
+    """A 0.3 kg payload at the tip of the one-link arm: the command is clamped on almost every step;
+    the paper's update winds f_hat up to about -18.6 rad/s^2 against a true f of at least -4.9."""
+    ov = ["plant.payload.mass=0.3", "plant.payload.offset=[1.0, 0.0, 0.0]"]
+    plain = _run("paper_one_link_corrected", ov, "compiled")
+    guarded = _run("paper_one_link_corrected", ov + ["controller.anti_windup=true"], "compiled")
+    f_min = plain.series["f"].min()
+    assert plain.metrics["saturated_fraction"][0] > 0.9
+    assert np.nanmin(plain.series["f_hat"]) < 3 * f_min  # wound up
+    assert np.nanmin(guarded.series["f_hat"]) > f_min  # bounded by what f does

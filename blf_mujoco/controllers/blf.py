@@ -58,7 +58,8 @@ class BLFController(Controller):
     #: Recorded signals, in the order of the rows of ``signal_table``.
     SIGNALS = ("e1", "e2", "e3", "alpha1", "xi", "tau_r", "f_hat", "minv_e3")
 
-    def __init__(self, n, dt, nominal, approximator, lambda1, lambda2, lambda3, k1, k2, k3, e3_init="zero"):
+    def __init__(self, n, dt, nominal, approximator, lambda1, lambda2, lambda3, k1, k2, k3, e3_init="zero",
+                 tau_d=None, anti_windup=False):
         self.n = n
         self.dt = float(dt)  # s
         self.nominal = nominal
@@ -84,6 +85,10 @@ class BLFController(Controller):
         self.e3_state = z()  # e3 for the next step
         self.X = np.zeros(2 * n)
         self.v, self.u = z(), z()
+        # Anti-windup (not in the paper): no update from the joints whose command the motor clamps.
+        self.tau_d = np.full(n, np.inf) if tau_d is None else np.asarray(tau_d, dtype=float)  # N m
+        self.anti_windup = bool(anti_windup)
+        self.xi_update = z()  # the learning signal the update gets
         self._tau0 = z()
         self.nn_time_ns = 0  # time spent in the approximator (Python engine), for its share of a step
         self.signals = dict(zip(self.SIGNALS, self.signal_table))
@@ -131,7 +136,8 @@ class BLFController(Controller):
         t1 = time.perf_counter_ns()
         self._torque(q, tau)  # (12), (19)
         t2 = time.perf_counter_ns()
-        self.approximator.update(self.xi, self.dt)  # (29)-(30)
+        kernels.anti_windup(self.xi, tau, self.tau_d, self.anti_windup, self.xi_update)
+        self.approximator.update(self.xi_update, self.dt)  # (29)-(30)
         self.nn_time_ns += t1 - t0 + time.perf_counter_ns() - t2
 
     def summary(self) -> dict:
@@ -151,7 +157,8 @@ class BLFController(Controller):
                           decay=self.decay, k3dt=self.k3dt, e1=self.e1, alpha1=self.alpha1, e2=self.e2,
                           alpha1_dot=self.alpha1_dot, xi=self.xi, s=self.s, X=self.X, v=self.v,
                           tau_r=self.tau_r, e3_state=self.e3_state, e3=self.e3, minv_e3=self.minv_e3,
-                          u=self.u, f_hat=self.f_hat)
+                          u=self.u, f_hat=self.f_hat, tau_d=self.tau_d, anti_windup=self.anti_windup,
+                          xi_update=self.xi_update)
         nom = loop.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
         return law, nom, nn, self.signal_table
 
@@ -175,6 +182,9 @@ class BLFParams(StrictModel):
     k2: PosPerJoint  # rad/s, barrier on e2, (9)
     k3: PosPerJoint  # N m, barrier on e3, (16)
     e3_init: Literal["zero", "tau_zero"] = "zero"  # docs/errata.md#e4
+    #: not in the paper: the approximator learns nothing from a joint whose commanded torque is
+    #: beyond tau_d (the motor clamps it), so f_hat does not wind up while saturated
+    anti_windup: bool = False
     approximator: dict[str, Any] = Field(default_factory=lambda: {"kind": "none"})
 
 
@@ -182,7 +192,7 @@ class BLFParams(StrictModel):
 def build_blf(p: BLFParams, ctx: ControllerContext) -> BLFController:
     approx = build_approximator(p.approximator, ctx)
     return BLFController(ctx.n, ctx.dt, ctx.nominal, approx, p.lambda1, p.lambda2, p.lambda3,
-                         p.k1, p.k2, p.k3, p.e3_init)
+                         p.k1, p.k2, p.k3, p.e3_init, tau_d=ctx.tau_d, anti_windup=p.anti_windup)
 
 
 def build_approximator(table: dict[str, Any], ctx: ControllerContext):
