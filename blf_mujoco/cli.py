@@ -304,6 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--address", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786")
     w.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     w.set_defaults(func=cmd_sweep)
+    from blf_mujoco import benchmark
+
+    benchmark.add_parser(sub, [common])
     i = sub.add_parser("init", parents=[common], help="print a commented starter scenario for an arm "
                                                       "(limits, home pose, reference, gains scaled to it)")
     i.add_argument("model", help="a registered model (blf-mujoco list), or an arm file (.xml MJCF, .urdf)")

@@ -27,7 +27,11 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from blf_mujoco import controllers, models
+from blf_mujoco import (
+    cartesian,  # noqa: E402,F401  (registers the cartesian reference kind; mink is imported when used)
+    controllers,
+    models,
+)
 from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
 from blf_mujoco.injection import Disturbance, PlantCfg, SensorCfg
 from blf_mujoco.reference import get_reference, reference_kinds

@@ -20,6 +20,7 @@ SHORT = ["sim.t_end=0.6", "metrics.settle_time=0.3"]
 #: The status of each shipped scenario's SHORT run. All of them hold their constraints over the
 #: first 0.6 s; a scenario that stops doing so (or a status computed wrongly) fails here.
 SHORT_STATUS = {
+    "panda_circle": "ok",
     "panda_model_error": "ok",
     "panda_multisine": "ok",
     "panda_pick_place": "ok",
