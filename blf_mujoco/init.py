@@ -67,18 +67,29 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
     # A joint whose damping / inertia time constant is a few control periods makes f stiffer than
     # the loop can follow (docs/models.md: xArm7's URDF): add rotor inertia where the model can.
     d0 = mujoco.MjData(m)
+    key0 = next((k for k in range(m.nkey) if m.key(k).name == "home"), None)
+    if key0 is not None:
+        d0.qpos[:] = m.key_qpos[key0][:n]
     mujoco.mj_forward(m, d0)
     M0 = np.zeros((n, n))
     mujoco.mj_fullM(m, d0, M0)
-    tau_c = np.diag(M0) / np.maximum(m.dof_damping, 1e-12)  # s
+    lim0 = models.model_limits(entry, params, m)
+    v0 = np.asarray(lim0["velocity"], float)
+    k2_est = np.where(np.isfinite(v0) & (v0 > 0), np.minimum(1.0, 0.5 * v0), 1.0)
+    # (a) damping / inertia time constants of a few control periods; (b) links so light that the k3
+    # the inertia allows (omega dt rule below) cannot carry their gravity torque, 1.5 x, until the NN
+    # has learnt it: both call for rotor inertia (armature) that URDFs of geared motors omit.
+    need_damping = m.dof_damping * 20 * TIMESTEP - np.diag(M0)
+    need_gravity = 1.5 * np.abs(d0.qfrc_bias) * TIMESTEP / (OMEGA_DT_JOINT * k2_est) - np.diag(M0)
+    need = float(max(np.max(need_damping), np.max(need_gravity), 0.0))
     armature = None
-    if (tau_c < 20 * TIMESTEP).any() and "armature" in type(params).model_fields:
-        need = float(np.max(m.dof_damping * 20 * TIMESTEP - np.diag(M0)))
-        armature = float(f"{max(need, 0.0) + float(params.armature):.2g}")
+    if need > 0 and "armature" in type(params).model_fields:
+        armature = float(f"{need * 1.2 + float(params.armature):.2g}")
         params = params.model_copy(update={"armature": armature})
         m = models.compile_nominal(entry.builder(params))
-        notes.append(f"damping / inertia time constants below 20 control periods: [model.params] armature = "
-                     f"{armature:g} kg m^2 added (rotor inertia the file omits)")
+        why = ("damping / inertia time constants below 20 control periods" if np.max(need_damping) >= np.max(need_gravity)
+               else "links too light for the k3 that carries their gravity at this control rate")
+        notes.append(f"{why}: [model.params] armature = {armature:g} kg m^2 added (rotor inertia the file omits)")
     lim = models.model_limits(entry, params, m)
     lo, hi = np.asarray(lim["lower"], float), np.asarray(lim["upper"], float)
     vel, eff = np.asarray(lim["velocity"], float), np.asarray(lim["effort"], float)

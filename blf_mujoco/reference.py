@@ -577,8 +577,15 @@ class MultisineRefCfg(StrictModel):
 class WaypointsRefCfg(StrictModel):
     kind: Literal["waypoints"]
     q: list[float | list[float]]  # rad: K points, each n values (or one value for every joint)
-    t: list[float]  # s: K times, the first 0, increasing
+    t: list[float] | None = None  # s: K times, the first 0, increasing (quintic timing)
     loop: bool = False  # repeat the cycle (the last point must equal the first)
+    #: "quintic": minimum-jerk segments at the given times; "ruckig": time-optimal state-to-state
+    #: segments (at rest at each waypoint) under the limits below, the times computed
+    timing: Literal["quintic", "ruckig"] = "quintic"
+    max_velocity: PerJoint | None = None  # rad/s (ruckig)
+    max_acceleration: PerJoint | None = None  # rad/s^2 (ruckig)
+    max_jerk: PerJoint | None = None  # rad/s^3 (ruckig)
+    dwell: float = 0.0  # s at rest at each waypoint (ruckig)
 
 
 class TableRefCfg(StrictModel):
@@ -623,6 +630,13 @@ def _build_waypoints(p: WaypointsRefCfg, n: int) -> Reference:
 
     if len(p.q) < 2:
         raise ConfigValueError("reference.q", f"needs at least 2 waypoints, got {len(p.q)}")
+    if p.timing == "ruckig":
+        return _build_ruckig(p, n)
+    for key in ("max_velocity", "max_acceleration", "max_jerk"):
+        if getattr(p, key) is not None:
+            raise ConfigValueError(f"reference.{key}", "is used only with timing = \"ruckig\"")
+    if p.t is None:
+        raise ConfigValueError("reference.t", "missing required key (the waypoints' times; or timing = \"ruckig\")")
     if len(p.t) != len(p.q):
         raise ConfigValueError("reference.t", f"expected {len(p.q)} times (one per waypoint), got {len(p.t)}")
     q = np.zeros((len(p.q), n))
@@ -651,3 +665,84 @@ def _build_table(p: TableRefCfg, n: int) -> Reference:
     t, q = load_table(p.file, n)
     with np.errstate(all="ignore"):  # a degenerate table gives non-finite values: check() says so, once
         return Table(t, q, p.boundary)
+
+
+class LoopedTable(Table):
+    """A :class:`Table` repeated with its own duration as period (``loop``), or held at its end."""
+
+    def __init__(self, t, q, loop: bool):
+        super().__init__(t, q, "clamped")
+        self.loop = bool(loop)
+        self.cycle = float(self.t[-1])
+
+    def _fill_times(self, t, yd, yd_dot, yd_ddot) -> None:
+        t = np.asarray(t, float)
+        super()._fill_times(np.mod(t, self.cycle) if self.loop else t, yd, yd_dot, yd_ddot)
+
+    def fill(self, k0, dt, yd, yd_dot, yd_ddot) -> None:
+        self._fill_times((k0 + np.arange(len(yd))) * dt, yd, yd_dot, yd_ddot)
+
+    def period(self):
+        return self.cycle if self.loop else None
+
+
+#: Knot spacing of the spline through a ruckig trajectory (s).
+RUCKIG_SAMPLE_DT = 0.002
+
+
+def _build_ruckig(p: WaypointsRefCfg, n: int) -> Reference:
+    """Time-optimal, jerk-limited state-to-state segments (ruckig), at rest at each waypoint, sampled
+    every RUCKIG_SAMPLE_DT and joined by a clamped C2 spline (consistent y_d', y_d'')."""
+    from blf_mujoco.errors import ConfigValueError
+
+    try:
+        import ruckig
+    except ImportError:
+        raise ConfigValueError("reference.timing", "\"ruckig\" needs the ruckig package (pip install ruckig)") from None
+    if p.t is not None:
+        raise ConfigValueError("reference.t", "is computed with timing = \"ruckig\": leave it out (dwell sets rests)")
+    limits = {}
+    for key in ("max_velocity", "max_acceleration", "max_jerk"):
+        v = getattr(p, key)
+        if v is None:
+            raise ConfigValueError(f"reference.{key}", "missing required key with timing = \"ruckig\"")
+        v = np.broadcast_to(np.asarray(v, float), (n,)) if not isinstance(v, list) or len(v) == n else None
+        if v is None or not (v > 0).all():
+            raise ConfigValueError(f"reference.{key}", f"expected {n} positive values (one per joint) or one")
+        limits[key] = [float(x) for x in v]
+    if p.dwell < 0:
+        raise ConfigValueError("reference.dwell", "must be >= 0")
+    q = np.zeros((len(p.q), n))
+    for k, point in enumerate(p.q):
+        if isinstance(point, list) and len(point) != n:
+            raise ConfigValueError(f"reference.q[{k}]", f"expected {n} values (one per joint) or a scalar")
+        q[k] = point if isinstance(point, list) else float(point)
+    if p.loop and not np.allclose(q[-1], q[0], rtol=0, atol=1e-12):
+        raise ConfigValueError("reference.q", "with loop = true the last waypoint must equal the first")
+    times, samples = [0.0], [q[0].copy()]
+    t0 = 0.0
+    otg = ruckig.Ruckig(n)
+    for k in range(1, len(q)):
+        inp = ruckig.InputParameter(n)
+        inp.current_position, inp.target_position = q[k - 1].tolist(), q[k].tolist()
+        inp.current_velocity = inp.current_acceleration = [0.0] * n
+        inp.target_velocity = inp.target_acceleration = [0.0] * n
+        inp.max_velocity, inp.max_acceleration = limits["max_velocity"], limits["max_acceleration"]
+        inp.max_jerk = limits["max_jerk"]
+        traj = ruckig.Trajectory(n)
+        result = otg.calculate(inp, traj)
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise ConfigValueError(f"reference.q[{k}]", f"ruckig found no trajectory to this waypoint ({result})")
+        duration = float(traj.duration)
+        steps = max(2, int(np.ceil(duration / RUCKIG_SAMPLE_DT)))
+        for s in np.linspace(0.0, duration, steps + 1)[1:]:
+            pos, _, _ = traj.at_time(float(s))
+            times.append(t0 + float(s))
+            samples.append(np.asarray(pos, float))
+        t0 += duration
+        if p.dwell > 0:  # at rest at the waypoint
+            times.append(t0 + p.dwell)
+            samples.append(q[k].copy())
+            t0 += p.dwell
+    return LoopedTable(np.array(times), np.array(samples), p.loop)
+

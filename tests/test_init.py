@@ -8,7 +8,6 @@ from blf_mujoco import cli, models, runner, scenario
 ARMS = [m for m in models.model_names() if models.get_model(m).build.__module__.startswith("blf_mujoco") and m != "file"]
 #: Starter scenarios that do not hold yet (the closing note of the issue says why).
 KNOWN = {
-    "erd_so100": "light links (M_ii ~ 1e-3 kg m^2) against gravity: e2 reaches k2 within 5 ms at 1 kHz",
 }
 
 

@@ -268,3 +268,35 @@ def test_each_kind_runs_in_both_engines_bit_for_bit(name, overrides):
     assert runs["compiled"].metrics["engine"] == "compiled" and runs["python"].metrics["engine"] == "python"
     assert runs["compiled"].status == "ok", runs["compiled"].stop_reason
     assert_same_run(runs["compiled"], runs["python"])
+
+
+# --------------------------------------------------------------------------- waypoints with ruckig
+RUCKIG = ['reference={kind="waypoints", q=[0.0, 0.5, -0.3, 0.0], timing="ruckig", max_velocity=0.6, '
+          'max_acceleration=1.0, max_jerk=5.0, dwell=0.5, loop=true}', "initial.q=0.0", "initial.qd=0.0"]
+
+
+def test_ruckig_waypoints_are_time_optimal_within_their_limits_and_run_in_both_engines():
+    pytest.importorskip("ruckig")
+    from blf_mujoco import runner, scenario
+
+    runs = {e: runner.run_scenario(scenario.load("paper_one_link_corrected", RUCKIG + [f'sim.engine="{e}"']),
+                                   None)[1] for e in ("compiled", "python")}
+    s = runs["compiled"].series
+    assert runs["compiled"].status == "ok"
+    assert np.abs(s["yd_dot"]).max() == pytest.approx(0.6, rel=1e-3)  # the velocity limit is reached, not passed
+    assert np.abs(s["yd_ddot"]).max() == pytest.approx(1.0, rel=5e-3)
+    assert s["yd"].min() == pytest.approx(-0.3, abs=1e-9) and s["yd"].max() == pytest.approx(0.5, abs=1e-9)
+    for key in s:
+        np.testing.assert_array_equal(s[key], runs["python"].series[key], err_msg=key)
+
+
+@pytest.mark.parametrize("extra,key", [("t=[0.0, 1.0]", "reference.t"), ("", "reference.max_jerk")])
+def test_ruckig_waypoints_errors_name_their_key(extra, key):
+    pytest.importorskip("ruckig")
+    from blf_mujoco import runner, scenario
+    from blf_mujoco.errors import ScenarioError
+
+    table = ('reference={kind="waypoints", q=[0.0, 0.5], timing="ruckig", max_velocity=0.6, max_acceleration=1.0'
+             + (", max_jerk=5.0" if key != "reference.max_jerk" else "") + (", " + extra if extra else "") + "}")
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+        runner.build(scenario.resolve(scenario.load("paper_one_link_corrected", [table, "initial.q=0.0", "initial.qd=0.0"])))
