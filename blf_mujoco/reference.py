@@ -103,6 +103,13 @@ class Sinusoid(Reference):
     def bounds(self):
         return np.abs(self.offset) + np.abs(self.amplitude), np.abs(self.amplitude * self.omega)
 
+    def peak_acceleration(self, t_end: float, dt: float | None = None) -> np.ndarray:
+        """max abs(y_d'') = abs(amplitude) omega^2 (closed form; sampled for less than a period)."""
+        moving = self.amplitude != 0
+        if (t_end * np.abs(self.omega[moving]) < 2 * np.pi).any():
+            return super().peak_acceleration(t_end, dt)
+        return np.abs(self.amplitude) * self.omega**2
+
     def check(self, t_end: float, q_center, b1, b2, dt: float | None = None) -> list[tuple[str, str]]:
         """Closed form: max abs(y_d - q_center) = abs(offset - q_center) + abs(amplitude) and max
         abs(y_d') = abs(amplitude omega) (reached within the horizon or not: the bound is kept)."""
