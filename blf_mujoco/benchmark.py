@@ -46,7 +46,6 @@ import math
 import os
 import platform
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -294,19 +293,9 @@ def _run_todo(name: str, todo: list, rows: list, executor: str, workers, client,
         if bar is not None:
             bar.update(1)
 
-    runner = _BenchPoints(_RunCfg(), Path("."), on_row)
-    import signal
-
-    handled = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, sweep._on_sigterm) if handled else None
     try:
-        if executor == "dask":
-            runner.run_dask(todo, client)
-        else:
-            runner.run_local(todo, min(workers or os.cpu_count() or 1, len(todo)))
+        sweep.execute(_BenchPoints(_RunCfg(), Path("."), on_row), todo, executor, workers, client)
     finally:
-        if handled:
-            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
         if bar is not None:
             bar.close()
 

@@ -35,7 +35,6 @@ well: the metrics then equal those of ``blf-mujoco run`` for the same scenario.
 from __future__ import annotations
 
 import collections
-import copy
 import time
 import warnings
 from pathlib import Path
@@ -257,10 +256,7 @@ class ScenarioTask(control.Task):
             return self._result
         if self._loop is None or self._loop.recorder is None:
             raise RuntimeError("no step of an episode has been taken yet")
-        snapshot = copy.copy(self._loop)  # score a copy: the episode goes on
-        snapshot.recorder = copy.deepcopy(self._loop.recorder)
-        snapshot.finish()
-        return self._score(snapshot)
+        return self._score(self._loop.snapshot())  # score a copy: the episode goes on
 
 
 def build_environment(scn, overrides: list[str] | None = None) -> control.Environment:

@@ -240,10 +240,7 @@ class ScenarioEnv(gym.Env):
             return self._result
         if self._loop is None or self._loop.recorder is None:
             raise RuntimeError("no step of an episode has been taken yet")
-        snapshot = copy.copy(self._loop)  # score a copy: the episode goes on
-        snapshot.recorder = copy.deepcopy(self._loop.recorder)
-        snapshot.finish()
-        return self._score(snapshot)
+        return self._score(self._loop.snapshot())  # score a copy: the episode goes on
 
 
 class ControllerPolicy:

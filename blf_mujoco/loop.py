@@ -572,6 +572,15 @@ class Loop:
             self._start_recording()
         self.recorder.consume(self.buf[: self.k - self.b0], self.b0, last=True)
 
+    def snapshot(self) -> "Loop":
+        """A finished copy of this loop (its recorder copied), to score a run that goes on."""
+        import copy
+
+        snap = copy.copy(self)
+        snap.recorder = copy.deepcopy(self.recorder)
+        snap.finish()
+        return snap
+
     def stop_reason(self) -> str | None:
         """Why the run stopped, or None."""
         t = f"t = {(self.k - 1) * self.dt:.4f} s"

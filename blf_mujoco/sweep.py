@@ -725,19 +725,26 @@ def _run_todo(cfg: SweepCfg, base: Path, todo: list, rows: list, executor: str, 
             bar.set_postfix(failed=failures, invalid=sum(x["status"] == "invalid" for x in rows))
             bar.update(1)
 
-    runner = _Points(cfg, base, on_row)
+    try:
+        execute(_Points(cfg, base, on_row), todo, executor, workers, client)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def execute(points: "_Points", todo: list, executor: str, workers: int | None, client) -> None:
+    """Run ``todo`` with ``points`` on the local pool or Dask, SIGTERM handled as Ctrl-C meanwhile
+    (the one dispatch of sweeps and benchmarks)."""
     handled = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if handled else None
     try:
         if executor == "dask":
-            runner.run_dask(todo, client)
+            points.run_dask(todo, client)
         else:
-            runner.run_local(todo, min(workers or os.cpu_count() or 1, len(todo)))
+            points.run_local(todo, min(workers or os.cpu_count() or 1, len(todo)))
     finally:
         if handled:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
-        if bar is not None:
-            bar.close()
 
 
 def summary_markdown(s: dict) -> str:
