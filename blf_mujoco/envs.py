@@ -144,7 +144,30 @@ class ActionControl:
         return self.mode, law, nom, nn, self.callback
 
 
-class ScenarioTask(control.Task):
+class EpisodeResults:
+    """The results of an environment's episode, for the dm_control task and the Gymnasium env alike:
+    :func:`runner.finish` on the episode's loop (a finished copy while the episode goes on).
+
+    Needs ``_episode_setup``, ``_loop``, ``_control``, ``_wall0`` and ``_result`` (None until the
+    episode ends); ``ENGINE`` names the environment in the metrics."""
+
+    ENGINE = "dm_control"
+
+    def _score(self, lp: loop.Loop) -> runner.RunResult:
+        result = runner.finish(self._episode_setup, lp, time.perf_counter() - self._wall0, self._control.controller)
+        result.metrics["engine"] = self.ENGINE
+        return result
+
+    def result(self) -> runner.RunResult:
+        """Series and metrics (:func:`runner.finish`) of the last episode, or so far of this one."""
+        if self._result is not None:
+            return self._result
+        if self._loop is None or self._loop.recorder is None:
+            raise RuntimeError("no step of an episode has been taken yet")
+        return self._score(self._loop.snapshot())  # score a copy: the episode goes on
+
+
+class ScenarioTask(EpisodeResults, control.Task):
     """The reference, constraints, injections and metrics of one scenario (module docstring).
 
     Each step is the loop's control step (:mod:`blf_mujoco.loop`, the same code as ``blf-mujoco
@@ -155,7 +178,7 @@ class ScenarioTask(control.Task):
     """
 
     def __init__(self, setup):
-        self.setup = setup
+        self.setup = self._episode_setup = setup
         self.resolved = res = setup.resolved
         self.n = res.n
         self.dt = res.control_dt
@@ -245,18 +268,6 @@ class ScenarioTask(control.Task):
             self._loop.finish()
             self._result = self._score(self._loop)
 
-    def _score(self, lp: loop.Loop) -> runner.RunResult:
-        result = runner.finish(self.setup, lp, time.perf_counter() - self._wall0, self._control.controller)
-        result.metrics["engine"] = "dm_control"
-        return result
-
-    def result(self) -> runner.RunResult:
-        """Series and metrics (:func:`runner.finish`) of the last episode, or so far of this one."""
-        if self._result is not None:
-            return self._result
-        if self._loop is None or self._loop.recorder is None:
-            raise RuntimeError("no step of an episode has been taken yet")
-        return self._score(self._loop.snapshot())  # score a copy: the episode goes on
 
 
 def build_environment(scn, overrides: list[str] | None = None) -> control.Environment:

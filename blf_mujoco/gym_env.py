@@ -36,7 +36,7 @@ import numpy as np
 from gymnasium import spaces
 
 from blf_mujoco import loop, runner, scenario
-from blf_mujoco.envs import ActionControl
+from blf_mujoco.envs import ActionControl, EpisodeResults
 from blf_mujoco.errors import BarrierBreach, ConfigValueError, ScenarioError
 from blf_mujoco.reference import RefSample
 
@@ -82,13 +82,15 @@ def _with_seed(scn: scenario.Scenario, seed: int) -> scenario.Scenario:
     return dataclasses.replace(scn, cfg=scn.cfg.model_copy(update={"scenario": meta}))
 
 
-class ScenarioEnv(gym.Env):
+class ScenarioEnv(EpisodeResults, gym.Env):
     """One scenario as a :class:`gymnasium.Env` (module docstring; docs/gymnasium.md).
 
     ``scenario``: a path, a shipped scenario's name (``"paper_one_link"``) or a loaded
     :class:`~blf_mujoco.scenario.Scenario`; ``overrides``: ``--set`` style ``key=value`` strings.
     Invalid input raises :class:`~blf_mujoco.errors.ScenarioError`, as for ``blf-mujoco run``.
     """
+
+    ENGINE = "gymnasium"
 
     metadata = {"render_modes": []}
 
@@ -228,19 +230,9 @@ class ScenarioEnv(gym.Env):
     def render(self):
         return None
 
-    # ------------------------------------------------------------------ results
-    def _score(self, lp: loop.Loop) -> runner.RunResult:
-        result = runner.finish(self._setup, lp, time.perf_counter() - self._wall0, self._control.controller)
-        result.metrics["engine"] = "gymnasium"
-        return result
-
-    def result(self) -> runner.RunResult:
-        """Series and metrics (:func:`runner.finish`) of the last episode, or so far of this one."""
-        if self._result is not None:
-            return self._result
-        if self._loop is None or self._loop.recorder is None:
-            raise RuntimeError("no step of an episode has been taken yet")
-        return self._score(self._loop.snapshot())  # score a copy: the episode goes on
+    @property
+    def _episode_setup(self):  # for envs.EpisodeResults (the Setup is rebuilt when the seed changes)
+        return self._setup
 
 
 class ControllerPolicy:
