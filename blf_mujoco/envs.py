@@ -199,6 +199,7 @@ class ScenarioTask(EpisodeResults, control.Task):
         if self._loop is None or self._loop.k != 0:
             raise RuntimeError("attach a controller after the reset, before the first step")
         self._control.attach(controller)
+        self._loop.track(controller)
 
     def report_stop(self, message: str) -> None:
         """The policy cannot act (e.g. a barrier was reached): the reason of the coming stop."""

@@ -272,6 +272,107 @@ def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
                 theta[k, r_, c] = th
 
 
+# ------------------------------------------------------------------------------------ composite learning
+@njit(cache=True)
+def applied_input(m, d, tau, tau_d, tau_c, b):
+    """b = M_n^-1 tau_a (rad/s^2), tau_a = clip(tau, -tau_d, tau_d): the input acceleration of the
+    nominal model (approximators/composite.py), with the factorisation that :func:`blf_torque` left
+    in the nominal data ``d``."""
+    for i in range(tau.shape[0]):
+        x = tau[i]
+        if x > tau_d[i]:
+            x = tau_d[i]
+        elif x < -tau_d[i]:
+            x = -tau_d[i]
+        tau_c[i] = x
+    mj_solveM(m, d, b.ctypes.data, tau_c.ctypes.data, 1)
+
+
+@njit(cache=True)
+def prediction_accel(qd, qd_prev, a_f, alpha, inv_dt, state):
+    """(C1) of approximators/composite.py: q''_f = a q''_f + (1 - a) (q' - q'_prev) / dt, from the
+    velocity alone (at the first period q'_prev = q', so q''_f stays 0)."""
+    first = state[0] == 0
+    for i in range(qd.shape[0]):
+        if first:
+            qd_prev[i] = qd[i]
+        a_f[i] = alpha * a_f[i] + (1.0 - alpha) * (qd[i] - qd_prev[i]) * inv_dt
+        qd_prev[i] = qd[i]
+
+
+@njit(cache=True)
+def lwnn_update_composite(theta, active, na, wbar, phi, xi, dt_eta, c_theta, psi_f, last, live, state,
+                          qd, qd_prev, a_f, b, b_f, eps, alpha, inv_dt, dt_gain, horizon):
+    """The composite update (C1)-(C4) of approximators/composite.py for the locally weighted NN.
+
+    The regressor of output c is Psi[k, r] = wbar_k phi_k[r] (eq. 28 is theta^T Psi); its filter
+    ``psi_f`` is kept for the "live" fields (those active in the last ``horizon`` periods; the
+    others' filtered regressor is below 1.5e-8 of its last value and is dropped). The paper's term
+    (29) updates the active fields, the prediction-error term the live ones, and the projection (30)
+    clips the sum. ``state`` = [periods seen, live fields]."""
+    n_out = xi.shape[0]
+    rows = phi.shape[1]
+    prediction_accel(qd, qd_prev, a_f, alpha, inv_dt, state)
+    step = state[0]
+    nlive = state[1]
+    for c in range(n_out):  # (C3)
+        eps[c] = a_f[c] - b_f[c]
+    nrm = 1.0
+    for l_ in range(nlive):
+        k = live[l_]
+        for r_ in range(rows):
+            p = psi_f[k, r_]
+            nrm += p * p
+            for c in range(n_out):
+                eps[c] -= theta[k, r_, c] * p
+    g = dt_gain / nrm  # (C4): the normalised prediction-error step, on the live fields
+    for l_ in range(nlive):
+        k = live[l_]
+        for r_ in range(rows):
+            gp = g * psi_f[k, r_]
+            for c in range(n_out):
+                theta[k, r_, c] += gp * eps[c]
+    lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta)  # (29) and Proj (30) on the active
+    for l_ in range(nlive):  # Proj (30) on the live fields (a no-op on the active ones, clipped above)
+        k = live[l_]
+        for r_ in range(rows):
+            for c in range(n_out):
+                th = theta[k, r_, c]
+                if th > c_theta:
+                    theta[k, r_, c] = c_theta
+                elif th < -c_theta:
+                    theta[k, r_, c] = -c_theta
+    # (C2): advance the filters with this period's b and Psi
+    for c in range(n_out):
+        b_f[c] = alpha * b_f[c] + (1.0 - alpha) * b[c]
+    for l_ in range(nlive):
+        k = live[l_]
+        for r_ in range(rows):
+            psi_f[k, r_] *= alpha
+    for a in range(na):
+        k = active[a]
+        if last[k] < 0:
+            live[nlive] = k
+            nlive += 1
+        last[k] = step
+        w = (1.0 - alpha) * wbar[a]
+        for r_ in range(rows):
+            psi_f[k, r_] += w * phi[a, r_]
+    l_ = 0
+    while l_ < nlive:  # forget the fields unvisited for `horizon` periods
+        k = live[l_]
+        if step - last[k] > horizon:
+            for r_ in range(rows):
+                psi_f[k, r_] = 0.0
+            last[k] = -1
+            nlive -= 1
+            live[l_] = live[nlive]
+        else:
+            l_ += 1
+    state[0] = step + 1
+    state[1] = nlive
+
+
 # ------------------------------------------------------------------------------------ injection
 @njit(cache=True)
 def measure(q, qd, nq, nqd, quant_q, quant_qd, qm, qdm):
@@ -305,6 +406,22 @@ def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
     for i in range(f.shape[0]):
         rhs[i] = qfrc_passive[i] - qfrc_bias[i]
     mj_solveM(m, d, f.ctypes.data, rhs.ctypes.data, 1)
+
+
+@njit(cache=True)
+def plant_accel(m, d, f, tau_applied, lo, hi, rhs, qdd):
+    """q'' = f + M^-1 tau_a without the disturbance, tau_a = clip(tau_applied, lo, hi), with the
+    plant's factorisation at the state of the last mj_step1 (ground truth, scoring only)."""
+    for i in range(f.shape[0]):
+        x = tau_applied[i]
+        if x < lo[i]:
+            x = lo[i]
+        elif x > hi[i]:
+            x = hi[i]
+        rhs[i] = x
+    mj_solveM(m, d, qdd.ctypes.data, rhs.ctypes.data, 1)
+    for i in range(f.shape[0]):
+        qdd[i] += f[i]
 
 
 @njit(cache=True)

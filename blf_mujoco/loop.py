@@ -13,7 +13,8 @@ Per control period k (t = k dt), in this order, in :func:`run`:
 3. **actuate**: the actuation delay (``sensor.actuation_delay`` periods) gives tau_applied, which
    is clamped to ctrlrange into MuJoCo's ctrl.
 4. **score**: the true state and the ground truth f = M^-1 (qfrc_passive - qfrc_bias) of the plant
-   at this state (scoring only: never seen by a controller).
+   at this state, and q'' = f + M^-1 tau_a without the disturbance (tau_a: tau_applied clamped to
+   ctrlrange); scoring only: never seen by a controller.
 5. **step**: the disturbance force into qfrc_applied, ``mj_step2``, ``control_decimation - 1``
    plain steps, ``mj_step1`` at the new state. What MuJoCo actually applied (``actuator_force``)
    is the ``tau`` column.
@@ -57,8 +58,9 @@ BLOCK = 4096
 
 #: Rows of the loop's signal table (each a length-n array), in this order; recorded columns.
 LOOP_SIGNALS = ("q", "qd", "yd", "yd_dot", "yd_ddot", "tau_cmd", "f", "q_meas", "qd_meas",
-                "tau_applied", "tau", "disturbance")
-_Q, _QD, _YD, _YD_DOT, _YD_DDOT, _TAU_CMD, _F, _QM, _QDM, _TAU_APPLIED, _TAU, _DIST = range(len(LOOP_SIGNALS))
+                "tau_applied", "tau", "disturbance", "qdd")
+(_Q, _QD, _YD, _YD_DOT, _YD_DDOT, _TAU_CMD, _F, _QM, _QDM, _TAU_APPLIED, _TAU, _DIST,
+ _QDD) = range(len(LOOP_SIGNALS))
 
 #: Codes returned by :func:`run` (besides 0, and a controller's own positive codes).
 DIVERGED = -1
@@ -139,12 +141,46 @@ class BLFLaw(NamedTuple):
     tau_d: np.ndarray  # N m, the motors' bound (anti-windup)
     anti_windup: bool  # no NN update on the joints whose command is beyond tau_d
     xi_update: np.ndarray  # the learning signal the update gets (xi, masked by anti-windup)
+    minv_tau: np.ndarray  # rad/s^2, M_n^-1 tau_a: the nominal model's input acceleration
+    tau_c: np.ndarray  # N m, scratch: tau_a = the command clipped to +-tau_d
+
+
+class CompositeView(NamedTuple):
+    """Composite learning of the LWNN (approximators/composite.py, (C1)-(C4)); ``on`` False: off."""
+
+    on: bool
+    psi_f: np.ndarray  # (capacity, 2n + 1) filtered regressors
+    last: np.ndarray  # (capacity,) int64
+    live: np.ndarray  # (capacity,) int64
+    state: np.ndarray  # (2,) int64: periods seen, live fields
+    qd_prev: np.ndarray
+    a_f: np.ndarray
+    b_f: np.ndarray
+    eps: np.ndarray
+    alpha: float
+    inv_dt: float
+    dt_gain: float
+    horizon: int
+
+
+def composite_view(pf, n: int, psi_f: np.ndarray, last: np.ndarray, live: np.ndarray) -> CompositeView:
+    """The CompositeView of a :class:`~blf_mujoco.approximators.composite.PredictionFilter` (arrays
+    shared), or the typed placeholder of composite learning off (``pf`` None)."""
+    if pf is None:
+        z = np.zeros(n)
+        return CompositeView(on=False, psi_f=psi_f, last=last, live=live, state=np.zeros(2, dtype=np.int64),
+                             qd_prev=z, a_f=z, b_f=z, eps=z, alpha=0.0, inv_dt=0.0, dt_gain=0.0,
+                             horizon=0)
+    return CompositeView(on=True, psi_f=psi_f, last=last, live=live, state=pf.state, qd_prev=pf.qd_prev,
+                         a_f=pf.a_f, b_f=pf.b_f, eps=pf.eps, alpha=pf.alpha,
+                         inv_dt=pf.inv_dt, dt_gain=pf.dt_gain, horizon=pf.horizon)
 
 
 class NNView(NamedTuple):
     """The locally weighted NN (approximators/lwnn.py; eqs. 21-30); ``kind`` 0: f_hat = 0."""
 
     kind: int
+    composite: CompositeView
     offset: np.ndarray
     scale: np.ndarray
     centers: np.ndarray
@@ -165,7 +201,8 @@ class NNView(NamedTuple):
 def no_nn(n: int) -> NNView:
     """The NNView of f_hat = 0 (typed placeholders, so that one compiled loop serves both)."""
     d = 2 * n
-    return NNView(kind=0, offset=np.zeros(d), scale=np.ones(d), centers=np.zeros((1, d)), mu2=np.ones(1),
+    off = composite_view(None, n, np.zeros((1, d + 1)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+    return NNView(kind=0, composite=off, offset=np.zeros(d), scale=np.ones(d), centers=np.zeros((1, d)), mu2=np.ones(1),
                   theta=np.zeros((1, d + 1, n)), nf=np.zeros(1, dtype=np.int64), mu2_new=1.0,
                   allocate=False, w_gen=0.0, xn=np.zeros(d), active=np.zeros(1, dtype=np.int64),
                   wbar=np.zeros(1), phi=np.zeros((1, d + 1)), dt_eta=0.0, c_theta=1.0)
@@ -175,7 +212,7 @@ def _placeholder_law() -> tuple[BLFLaw, NominalView, NNView]:
     z = np.zeros(1)
     law = BLFLaw(lambda1=z, k1=z, k2=z, k3=z, lambda2=0.0, decay=0.0, k3dt=z, e1=z, alpha1=z, e2=z,
                  alpha1_dot=z, xi=z, s=z, X=np.zeros(2), v=z, tau_r=z, e3_state=z, e3=z, minv_e3=z, u=z,
-                 f_hat=z, tau_d=z, anti_windup=False, xi_update=np.zeros(1))
+                 f_hat=z, tau_d=z, anti_windup=False, xi_update=np.zeros(1), minv_tau=z, tau_c=z)
     return law, NominalView(m=0, d=0, qpos=z, M=np.zeros((1, 1))), no_nn(1)
 
 
@@ -258,15 +295,21 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     qfrc_applied = P.qfrc_applied
     dist, ring = I.dist, I.ring
     qm, qdm, tau, tau_applied, tau_mj, f = L[_QM], L[_QDM], L[_TAU_CMD], L[_TAU_APPLIED], L[_TAU], L[_F]
+    qdd = L[_QDD]
     yd, yd_dot, yd_ddot = L[_YD], L[_YD_DOT], L[_YD_DDOT]
     # The BLF law (controllers/blf.py; eqs. 6-19) and its NN (approximators/lwnn.py; eqs. 21-30).
     lambda1, k1_, k2_, k3_, lambda2 = law.lambda1, law.k1, law.k2, law.k3, law.lambda2
     decay, k3dt, e3_state = law.decay, law.k3dt, law.e3_state
     e1, alpha1, e2, alpha1_dot, xi, s, X = law.e1, law.alpha1, law.e2, law.alpha1_dot, law.xi, law.s, law.X
     v, tau_r, e3, minv_e3, u, f_hat = law.v, law.tau_r, law.e3, law.minv_e3, law.u, law.f_hat
+    minv_tau, tau_c = law.minv_tau, law.tau_c
     tau_d, anti_windup, xi_update = law.tau_d, law.anti_windup, law.xi_update
     nm, nd, nqpos, nM = nom.m, nom.d, nom.qpos, nom.M
     nn_on, nf = nn.kind == 1, nn.nf
+    cv = nn.composite
+    comp_on, psi_f, last, live, cstate = cv.on, cv.psi_f, cv.last, cv.live, cv.state
+    qd_prev, a_f, b_f, eps = cv.qd_prev, cv.a_f, cv.b_f, cv.eps
+    c_alpha, c_inv_dt, c_dt_gain, c_horizon = cv.alpha, cv.inv_dt, cv.dt_gain, cv.horizon
     n = qpos.shape[0]
     for k in range(k0, k1):
         t = k * dt
@@ -283,6 +326,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                     tau_r[i] = math.nan
                     e3[i] = math.nan
                     minv_e3[i] = math.nan
+                    minv_tau[i] = math.nan
                 counts[0] = 0
             else:
                 na = 0
@@ -294,10 +338,18 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                     nn_ns[0] += kernels.monotonic_ns(clock) - t0
                 kernels.blf_torque(nm, nd, nqpos, nM, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
                                    xi, minv_e3, u, k3_, decay, k3dt)
+                kernels.applied_input(nm, nd, tau, tau_d, tau_c, minv_tau)
                 if nn_on:
                     t0 = kernels.monotonic_ns(clock)
                     kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)
-                    kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update, nn.dt_eta, nn.c_theta)
+                    if comp_on:  # composite learning, as BLFController.compute and the LWNN's update
+                        kernels.lwnn_update_composite(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update,
+                                                      nn.dt_eta, nn.c_theta, psi_f, last, live, cstate, qdm,
+                                                      qd_prev, a_f, minv_tau, b_f, eps, c_alpha, c_inv_dt,
+                                                      c_dt_gain, c_horizon)
+                    else:
+                        kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update, nn.dt_eta,
+                                            nn.c_theta)
                     nn_ns[0] += kernels.monotonic_ns(clock) - t0
                 counts[0] = na
             counts[1] = nf[0] if nn_on else 0
@@ -315,12 +367,14 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 tau[i] = math.nan
                 tau_applied[i] = math.nan
                 tau_mj[i] = math.nan
+                qdd[i] = math.nan
             kernels.plant_true_f(pm, pd, passive, bias, rhs, f)
             _record(r, t, buf, L, C, counts)
             return k + 1, code
         # 3. actuate
         kernels.delay(ring, k, tau, tau_applied)
         kernels.plant_true_f(pm, pd, passive, bias, rhs, f)
+        kernels.plant_accel(pm, pd, f, tau_applied, lo, hi, rhs, qdd)
         # 5. step
         kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist[r])
         rejected = False
@@ -489,7 +543,58 @@ class Loop:
         self.code = 0
         self._events = sorted(setup.payload.steps())
         self._next_event = 0
+        self.track(getattr(control, "controller", None))
         self._fill()
+
+    # -------------------------------------------------------------- parameter change per period
+    def track(self, controller) -> None:
+        """Report the parameter change of ``controller``'s approximator per reference period (the
+        environments call it when a controller is attached, before its first update)."""
+        self._periods_init(getattr(controller, "approximator", None), self.setup.reference.period())
+
+    def _periods_init(self, approximator, period: float | None) -> None:
+        """Per period of a periodic reference, the relative change of the approximator's parameters
+        ||theta(end) - theta(start)|| / ||theta(end)|| (``param_change``; None without both).
+        Periods are the metrics' windows: step k is in window p when p P <= k dt < (p + 1) P; the
+        parameters are read after the update of a window's last step (a policy that computes
+        outside the loop, as the environments' do, has not yet updated for the next step)."""
+        params = approximator.parameters() if approximator is not None else None
+        self.param_change: list[float] | None = None
+        self._params = None
+        if params is None or not period:
+            return
+        self._params, self._prev = params, params.copy()
+        self._period = float(period)
+        self.param_change = []
+        self._window, self._window_start = 0, 0
+        self._next_boundary = self._boundary(0)
+
+    def _window_of(self, k: int) -> int:
+        t, P = k * self.dt, self._period  # the metrics' rule (metrics._accumulate), exactly
+        p = math.floor(t / P)
+        if t < p * P:
+            p -= 1
+        elif t >= (p + 1) * P:
+            p += 1
+        return int(p)
+
+    def _boundary(self, w: int) -> int:
+        """The first step of window w + 1."""
+        kb = max(int(math.ceil((w + 1) * self._period / self.dt)), 1)
+        while kb > 1 and self._window_of(kb - 1) > w:
+            kb -= 1
+        while self._window_of(kb) <= w:
+            kb += 1
+        return kb
+
+    def _close_window(self) -> None:
+        p = self._params
+        change, norm = float(np.linalg.norm(p - self._prev)), float(np.linalg.norm(p))
+        self.param_change.append(change / norm if norm > 0 else (0.0 if change == 0 else math.inf))
+        self._prev[:] = p
+        self._window += 1
+        self._window_start = self.k
+        self._next_boundary = self._boundary(self._window)
 
     # -------------------------------------------------------------- blocks
     def _fill(self) -> None:
@@ -555,11 +660,15 @@ class Loop:
                 self._next_block()
             self._apply_events()
             stop = min(k_end, self.b0 + BLOCK)
+            if self._params is not None:
+                stop = min(stop, self._next_boundary)
             if self._next_event < len(self._events):
                 stop = min(stop, max(self._events[self._next_event], self.k + 1))
             k, code = run(self.k, stop, self.b0, self.dt, self.P, self.I, self.L, c.C, self.buf, c.counts,
                           mode, law, nom, nn, callback, self.clock, self.nn_ns)
             self.k = k
+            if self._params is not None and k >= self._next_boundary:
+                self._close_window()
             if code == CALLBACK_ERROR:
                 err, c.error = c.error, None
                 raise err
@@ -571,6 +680,8 @@ class Loop:
         if self.recorder is None:
             self._start_recording()
         self.recorder.consume(self.buf[: self.k - self.b0], self.b0, last=True)
+        if self._params is not None and self.k > self._window_start:  # the last (maybe partial) period
+            self._close_window()
 
     def snapshot(self) -> "Loop":
         """A finished copy of this loop (its recorder copied), to score a run that goes on."""
@@ -578,6 +689,8 @@ class Loop:
 
         snap = copy.copy(self)
         snap.recorder = copy.deepcopy(self.recorder)
+        if self._params is not None:
+            snap._prev, snap.param_change = self._prev.copy(), list(self.param_change)
         snap.finish()
         return snap
 

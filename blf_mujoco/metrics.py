@@ -31,8 +31,9 @@ MAX_PERIODS = 10_000
 class Acc(NamedTuple):
     """The running sums of :class:`Accumulator` (arrays updated in place by :func:`_accumulate`)."""
 
-    rms_sq: np.ndarray  # (5, n): e1, e1 settled, f - f_hat settled, + M^-1 e3 settled, f settled
-    rms_cnt: np.ndarray  # (5, n) int64, entries that were not NaN
+    rms_sq: np.ndarray  # (7, n): e1, e1 settled, f - f_hat settled, + M^-1 e3 settled, f settled,
+    #                     f_u - f_hat settled, f_u settled
+    rms_cnt: np.ndarray  # (7, n) int64, entries that were not NaN
     maxabs: np.ndarray  # (7, n): e1, e1 settled, e2, e3, q, qd, tau_cmd (-inf: none yet)
     viol: np.ndarray  # (c, n) int64, per constraint
     near: np.ndarray  # (c, n) int64
@@ -44,8 +45,8 @@ class Acc(NamedTuple):
     f_m2: np.ndarray  # (n,) and sum of squared deviations
     ft_sq: np.ndarray  # (n,) sum of (f - f_hat)^2 over the rows where it is defined
     ft_cnt: np.ndarray  # (n,) int64, those rows
-    win_sq: np.ndarray  # (MAX_PERIODS, 2, n): per reference period, e1 and f - f_hat
-    win_cnt: np.ndarray  # (MAX_PERIODS, 2, n) int64
+    win_sq: np.ndarray  # (MAX_PERIODS, 5, n): per reference period, e1, f - f_hat, f, f_u - f_hat, f_u
+    win_cnt: np.ndarray  # (MAX_PERIODS, 5, n) int64
     win_seen: np.ndarray  # (MAX_PERIODS,) bool
     scalars: np.ndarray  # rows, sat_rows, active_sum, fields_final, t_last
 
@@ -65,6 +66,8 @@ class Columns(NamedTuple):
     minv_e3: int
     n_active: int
     n_fields: int
+    qdd: int
+    minv_tau: int
 
 
 @njit(cache=True)
@@ -94,6 +97,8 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
     win_sq, win_cnt, win_seen = acc.win_sq, acc.win_cnt, acc.win_seen
     ct, cq, cqd, cyd, ctau, cf = c.t, c.q, c.qd, c.yd, c.tau_cmd, c.f
     ce2, ce3, cfh, cme3, cna, cnf = c.e2, c.e3, c.f_hat, c.minv_e3, c.n_active, c.n_fields
+    cqdd, cmt = c.qdd, c.minv_tau
+    fu_on = cfh >= 0 and cqdd >= 0 and cmt >= 0  # f_u = q'' - M_n^-1 tau_a (docs/composite.md)
     n_con = con_off.shape[0]
     windows = win_seen.shape[0]
     for r in range(rows.shape[0]):
@@ -152,6 +157,10 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
                 if cme3 >= 0:
                     _acc_rms(rms_sq, rms_cnt, 3, i, ft + row[cme3 + i])
                 _acc_rms(rms_sq, rms_cnt, 4, i, f)
+                if fu_on:
+                    fu = row[cqdd + i] - row[cmt + i]
+                    _acc_rms(rms_sq, rms_cnt, 5, i, fu - row[cfh + i])
+                    _acc_rms(rms_sq, rms_cnt, 6, i, fu)
                 delta = f - f_mean[i]
                 f_mean[i] += delta / cnt
                 f_m2[i] += delta * (f - f_mean[i])
@@ -173,14 +182,33 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
                         win_sq[w, 0, i] += x * x
                         win_cnt[w, 0, i] += 1
                     if cfh >= 0:
-                        x = row[cf + i] - row[cfh + i]
-                        if x == x:
+                        fh = row[cfh + i]
+                        x = row[cf + i] - fh
+                        if x == x:  # the rows where f_hat is defined, for f too (the ratio's)
                             win_sq[w, 1, i] += x * x
                             win_cnt[w, 1, i] += 1
+                            x = row[cf + i]
+                            win_sq[w, 2, i] += x * x
+                            win_cnt[w, 2, i] += 1
+                        if fu_on:
+                            fu = row[cqdd + i] - row[cmt + i]
+                            x = fu - fh
+                            if x == x:
+                                win_sq[w, 3, i] += x * x
+                                win_cnt[w, 3, i] += 1
+                                win_sq[w, 4, i] += fu * fu
+                                win_cnt[w, 4, i] += 1
         sc[2] += row[cna]
         sc[3] = row[cnf]
         sc[4] = t
         sc[0] += 1
+
+
+def _ratios(num_sq: np.ndarray, den_sq: np.ndarray) -> list[float]:
+    """sqrt(sum num^2 / sum den^2) per row (per period), the joints pooled; NaN where den is 0."""
+    num, den = num_sq.sum(axis=1), den_sq.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return [float(v) for v in np.where(den > 0, np.sqrt(num / np.where(den > 0, den, 1.0)), np.nan)]
 
 
 def _rms_value(sq: np.ndarray, cnt: np.ndarray) -> np.ndarray:
@@ -210,7 +238,8 @@ class Accumulator:
         off = lambda name: layout.slices[name].start if name in layout.slices else -1  # noqa: E731
         self.cols = Columns(t=0, q=off("q"), qd=off("qd"), yd=off("yd"), tau_cmd=off("tau_cmd"), f=off("f"),
                             e2=off("e2"), e3=off("e3"), f_hat=off("f_hat"), minv_e3=off("minv_e3"),
-                            n_active=layout.slices["n_active"], n_fields=layout.slices["n_fields"])
+                            n_active=layout.slices["n_active"], n_fields=layout.slices["n_fields"],
+                            qdd=off("qdd"), minv_tau=off("minv_tau"))
         nc = len(self.constraints)
         self.con_off = np.array([off(sig) for _, _, sig in self.constraints], dtype=np.int64)
         self.con_bound = np.array([np.broadcast_to(c.bound, (n,)) for _, c, _ in self.constraints]).reshape(nc, n)
@@ -220,10 +249,10 @@ class Accumulator:
         self.tau_bound = np.broadcast_to(np.asarray(self.tau_c.bound, float), (n,)).copy()
         zi = lambda *shape: np.zeros(shape, dtype=np.int64)  # noqa: E731
         windows = MAX_PERIODS if period is not None else 1
-        self.acc = Acc(rms_sq=np.zeros((5, n)), rms_cnt=zi(5, n), maxabs=np.full((7, n), -np.inf),
+        self.acc = Acc(rms_sq=np.zeros((7, n)), rms_cnt=zi(7, n), maxabs=np.full((7, n), -np.inf),
                        viol=zi(nc, n), near=zi(nc, n), margin=np.full((nc, n), np.inf), margin_rows=zi(nc),
                        sat=zi(n), f_count=zi(1), f_mean=np.zeros(n), f_m2=np.zeros(n), ft_sq=np.zeros(n), ft_cnt=zi(n),
-                       win_sq=np.zeros((windows, 2, n)), win_cnt=zi(windows, 2, n),
+                       win_sq=np.zeros((windows, 5, n)), win_cnt=zi(windows, 5, n),
                        win_seen=np.zeros(windows, dtype=np.bool_), scalars=np.zeros(5))
 
     @property
@@ -286,6 +315,10 @@ class Accumulator:
                 # e2' contains f - f_hat + M^-1 e3: e3 also carries part of f (docs/errata.md#o2).
                 m["rms_f_tilde_eff_settled"] = _lst(rms[3])
             m["rms_f_settled"] = _lst(rms[4])
+            if {"qdd", "minv_tau"} <= self.signals:
+                # f_u = q'' - M_n^-1 tau_a: what the nominal model leaves to f_hat (docs/composite.md)
+                m["rms_f_u_tilde_settled"] = _lst(rms[5])
+                m["rms_f_u_settled"] = _lst(rms[6])
         if self.period is not None:
             # Per period of the reference: does learning make the second period better than the first?
             ws = np.flatnonzero(a.win_seen)
@@ -294,6 +327,12 @@ class Accumulator:
             m["rms_e1_by_period"] = [_lst(w[0]) for w in win]
             if "f_hat" in self.signals:
                 m["rms_f_tilde_by_period"] = [_lst(w[1]) for w in win]
+                m["rms_f_by_period"] = [_lst(w[2]) for w in win]
+                # rms(f - f_hat) / rms(f), all joints pooled: is the network learning f?
+                m["f_tilde_ratio_by_period"] = _ratios(a.win_sq[ws, 1], a.win_sq[ws, 2])
+                if {"qdd", "minv_tau"} <= self.signals:
+                    m["rms_f_u_tilde_by_period"] = [_lst(w[3]) for w in win]
+                    m["f_u_tilde_ratio_by_period"] = _ratios(a.win_sq[ws, 3], a.win_sq[ws, 4])
         has_nn = controller_summary.get("neurons", 0) > 0  # fields exist only for an approximator with neurons
         if has_nn and rows:
             m["active_fields_mean"] = float(sc[2]) / rows

@@ -131,6 +131,8 @@ def finish(setup: Setup, lp: loop.Loop, wall: float, controller) -> RunResult:
     m["rows_recorded"] = rec.rows_kept
     m["record_every"] = rec.every
     m["reference_peak_acceleration"] = [float(v) for v in setup.reference.peak_acceleration(res.cfg.sim.t_end)]
+    if lp.param_change is not None and "rms_e1_by_period" in m:
+        m["param_change_by_period"] = list(lp.param_change)
     approx = getattr(controller, "approximator", None)
     if approx is not None and approx.n_neurons > 0 and wall > 0:
         m["nn_time_share"] = lp.nn_time_s / wall  # share of the closed loop's wall time in the NN

@@ -39,6 +39,12 @@ CASES = [
     # anti-windup while a payload saturates the motor
     ("paper_one_link_corrected", ["sim.t_end=3", "plant.payload.mass=0.3", "plant.payload.offset=[1.0, 0.0, 0.0]",
                                   "controller.anti_windup=true"]),
+    # composite learning (docs/composite.md): n = 2 grid, and n = 7 online with noise, model error, payload
+    ("two_link_sine", ["sim.t_end=1.5", "metrics.settle_time=0.5",
+                       "controller.approximator.composite={gain=500.0, bandwidth=50.0}"]),
+    ("panda_model_error", ["sim.t_end=1.5", "metrics.settle_time=0.5", "sensor.qd_noise=0.001",
+                           "plant.payload.mass=0.5", "plant.payload.t_on=0.5",
+                           "controller.approximator.composite={gain=800.0, bandwidth=100.0}"]),
     # a run longer than one block of the loop (4096 steps), recorded every 7th step
     ("paper_one_link_corrected", ["sim.t_end=9.5", "output.record_every=7"]),
 ]

@@ -35,5 +35,14 @@ class Approximator(ABC):
         """Neurons with a non-zero weight at the last evaluated X."""
         return self.n_neurons
 
+    #: Composite learning (approximators/composite.py), or None: when set, the controller calls
+    #: ``observe(qd, b)`` with the measured q' and b = M_n^-1 tau_a before each :meth:`update`.
+    composite = None
+
+    def parameters(self) -> np.ndarray | None:
+        """The adapted parameters (an array the update writes in place), for the per-period
+        parameter change; None where there are none."""
+        return None
+
     def summary(self) -> dict:
         return {"neurons": self.n_neurons}

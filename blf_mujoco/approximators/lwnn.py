@@ -17,6 +17,9 @@ would leave it: an entry at the bound with an outward push stays at the bound.
 Where no w_k is non-zero (X outside every field) wbar is 0/0; there f_hat is defined as 0 and
 the update does nothing.
 
+With ``composite`` set, (29) gains the prediction-error term of composite learning (not in the
+paper; approximators/composite.py, docs/composite.md), under the same projection (30).
+
 The input may be normalised: X_n = (X - offset) / scale, with scale the constraint box
 (b1, b2) and offset its centre, so that a radius has the same meaning on every arm. The paper's
 one-link arm has b1 = b2 = 1 and centre 0, where normalised and raw coordinates coincide.
@@ -31,6 +34,7 @@ from pydantic import Field
 
 from blf_mujoco import kernels
 from blf_mujoco.approximators.base import Approximator
+from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
@@ -67,6 +71,8 @@ class LocallyWeightedNN(Approximator):
         capacity: int | None = None,
         w_gen: float | None = None,
         n_in: int | None = None,
+        composite: CompositeParams | None = None,
+        dt: float | None = None,
     ):
         centers = np.asarray(centers, dtype=float)
         if centers.size == 0:
@@ -100,6 +106,14 @@ class LocallyWeightedNN(Approximator):
         self.wbar = np.zeros(C)
         self.phi = np.zeros((C, d + 1))
         self.na = 0
+        # Composite learning: the prediction filter and each field's filtered regressor (C2).
+        if composite is not None and dt is None:
+            raise ValueError("composite learning needs the control period dt")
+        self.composite = PredictionFilter(composite, n_out, dt) if composite is not None else None
+        rows = C if composite is not None else 1
+        self.psi_f = np.zeros((rows, d + 1))
+        self.last = np.full(rows, -1, dtype=np.int64)  # last period each field was active; -1: not live
+        self.live = np.zeros(rows, dtype=np.int64)  # the fields with a live filtered regressor
 
     @property
     def centers(self) -> np.ndarray:
@@ -123,15 +137,32 @@ class LocallyWeightedNN(Approximator):
                                         self.w_gen, self.xn, self.active, self.wbar, self.phi, out)
         return out
 
+    def observe(self, qd: np.ndarray, b: np.ndarray) -> None:
+        """Composite learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
+        self.composite.observe(qd, b)
+
     def update(self, xi: np.ndarray, dt: float) -> None:
-        kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
-                            dt * self.eta, self.c_theta)
+        pf = self.composite
+        if pf is None:
+            kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
+                                dt * self.eta, self.c_theta)
+            return
+        kernels.lwnn_update_composite(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
+                                      dt * self.eta, self.c_theta, self.psi_f, self.last, self.live,
+                                      pf.state, pf.qd, pf.qd_prev, pf.a_f, pf.b, pf.b_f, pf.eps, pf.alpha,
+                                      pf.inv_dt, pf.dt_gain, pf.horizon)
+
+    def parameters(self) -> np.ndarray:
+        """theta of every field (capacity x (2n+1) x n; unallocated fields are 0), for the
+        per-period parameter change."""
+        return self.theta_buf
 
     def compiled_view(self, dt: float):
         """The :class:`blf_mujoco.loop.NNView` of this network (its arrays, shared, not copied)."""
-        from blf_mujoco.loop import NNView
+        from blf_mujoco.loop import NNView, composite_view
 
-        return NNView(kind=1, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
+        comp = composite_view(self.composite, self.n_out, self.psi_f, self.last, self.live)
+        return NNView(kind=1, composite=comp, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
                       theta=self.theta_buf, nf=self.nf, mu2_new=self.mu**2, allocate=self.allocate,
                       w_gen=self.w_gen, xn=self.xn, active=self.active, wbar=self.wbar, phi=self.phi,
                       dt_eta=dt * self.eta, c_theta=self.c_theta)
@@ -146,11 +177,14 @@ class LocallyWeightedNN(Approximator):
 
     def summary(self) -> dict:
         th = self.theta
-        return {
+        out = {
             "neurons": self.n_neurons,
             "capacity": self.capacity,
             "theta_at_bound_fraction": float(np.mean(np.abs(th) >= self.c_theta)) if th.size else 0.0,
         }
+        if self.composite is not None:
+            out.update(self.composite.summary())
+        return out
 
 
 # ---------------------------------------------------------------------------------- registration
@@ -167,6 +201,7 @@ class LWNNParams(StrictModel):
     normalize: bool = True  # X -> (X - box centre) / box half-width
     capacity: int = Field(default=200, ge=1)  # online layout: most fields allocated
     w_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max w_k <= w_gen
+    composite: CompositeParams | None = None  # composite learning (not in the paper): docs/composite.md
 
 
 _KEY = "controller.approximator"
@@ -192,6 +227,7 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
                                f"not {p.layout!r}")
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
     online = p.layout == "online"
+    check(p.composite, ctx.dt, _KEY)
     return LocallyWeightedNN(centers, ctx.n, p.mu, p.eta, p.c_theta, offset=offset, scale=scale,
                              capacity=p.capacity if online else None,
-                             w_gen=p.w_gen if online else None, n_in=d)
+                             w_gen=p.w_gen if online else None, n_in=d, composite=p.composite, dt=ctx.dt)

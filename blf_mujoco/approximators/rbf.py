@@ -20,6 +20,10 @@ and 7-DOF arms, where a grid of 3^(2n) neurons is not.
 
 Unlike the LWNN, every neuron is non-zero everywhere: each step evaluates and updates all
 allocated neurons.
+
+With ``composite`` set, the update gains the prediction-error term of composite learning (not in
+the paper; approximators/composite.py, (C1)-(C4), with Psi = S(X)), under the same sigma-modification
+and projection.
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from blf_mujoco import kernels
 from blf_mujoco.approximators.base import Approximator
+from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
@@ -41,7 +47,8 @@ class GaussianRBF(Approximator):
 
     def __init__(self, centers, n_out: int, width: float, gamma: float, sigma: float = 0.0,
                  c_w: float | None = None, offset=None, scale=None, capacity: int | None = None,
-                 s_gen: float | None = None, n_in: int | None = None):
+                 s_gen: float | None = None, n_in: int | None = None,
+                 composite: CompositeParams | None = None, dt: float | None = None):
         centers = np.asarray(centers, dtype=float)
         if centers.size == 0:
             if n_in is None or s_gen is None:
@@ -70,6 +77,11 @@ class GaussianRBF(Approximator):
         self._x = np.zeros(d)
         self._diff_buf = np.zeros((self.capacity, d))
         self._S_buf = np.zeros(self.capacity)
+        if composite is not None and dt is None:
+            raise ValueError("composite learning needs the control period dt")
+        self.composite = PredictionFilter(composite, n_out, dt) if composite is not None else None
+        self._Sf_buf = np.zeros(self.capacity)  # filtered regressor H[S] (C2); 0 for a new neuron
+        self._pred = np.zeros(n_out)
         self._views()
 
     def _views(self) -> None:
@@ -77,6 +89,7 @@ class GaussianRBF(Approximator):
         self.centers = self.centers_buf[:N]  # (N, 2n), normalised units
         self.W = self.W_buf[:N]  # (N, n)
         self.S = self._S_buf[:N]  # S(X) at the last evaluated X
+        self.S_f = self._Sf_buf[:N]
         self._diff = self._diff_buf[:N]
 
     def features(self, X: np.ndarray) -> np.ndarray:
@@ -102,13 +115,35 @@ class GaussianRBF(Approximator):
         np.dot(self.S, self.W, out=out)
         return out
 
+    def observe(self, qd: np.ndarray, b: np.ndarray) -> None:
+        """Composite learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
+        self.composite.observe(qd, b)
+
     def update(self, xi: np.ndarray, dt: float) -> None:
+        pf = self.composite
+        if pf is not None:  # (C1), (C3) with the weights before this update
+            kernels.prediction_accel(pf.qd, pf.qd_prev, pf.a_f, pf.alpha, pf.inv_dt, pf.state)
+            np.dot(self.S_f, self.W, out=self._pred)
+            np.subtract(pf.a_f, pf.b_f, out=pf.eps)
+            pf.eps -= self._pred
+            g_c = pf.dt_gain / (1.0 + float(np.dot(self.S_f, self.S_f)))
         g = dt * self.gamma
         if self.sigma:
             self.W *= 1.0 - g * self.sigma
         self.W += g * np.outer(self.S, xi)
+        if pf is not None:  # (C4), then the filters (C2) advance with this period's b and S
+            self.W += g_c * np.outer(self.S_f, pf.eps)
+            pf.b_f *= pf.alpha
+            pf.b_f += (1.0 - pf.alpha) * pf.b
+            self.S_f *= pf.alpha
+            self.S_f += (1.0 - pf.alpha) * self.S
+            pf.state[0] += 1
         if self.c_w is not None:
             np.clip(self.W, -self.c_w, self.c_w, out=self.W)
+
+    def parameters(self) -> np.ndarray:
+        """W of every neuron (capacity x n; unallocated neurons are 0), for the per-period change."""
+        return self.W_buf
 
     def output_bound(self, X: np.ndarray) -> np.ndarray | None:
         """c_w sum_k S_k(X): a bound on |f_hat_j(X)| for every W the projected update can reach, for
@@ -129,6 +164,8 @@ class GaussianRBF(Approximator):
                "max_abs_weight": float(np.abs(self.W).max()) if self.nf else 0.0}
         if self.c_w is not None:
             out["weights_at_bound_fraction"] = float(np.mean(np.abs(self.W) >= self.c_w))
+        if self.composite is not None:
+            out.update(self.composite.summary())
         return out
 
 
@@ -147,6 +184,7 @@ class RBFParams(StrictModel):
     normalize: bool = True  # X -> (X - box centre) / box half-width
     capacity: int = Field(default=200, ge=1)  # online layout: most neurons allocated
     s_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max S_k(X) <= s_gen
+    composite: CompositeParams | None = None  # composite learning (not in the paper): docs/composite.md
 
 
 _KEY = "controller.approximator"
@@ -173,6 +211,7 @@ def build_rbf(p: RBFParams, ctx: ApproximatorContext) -> GaussianRBF:
         width = p.width
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
     online = p.layout == "online"
+    check(p.composite, ctx.dt, _KEY)
     return GaussianRBF(centers, ctx.n, width, p.gamma, p.sigma, p.c_w, offset=offset, scale=scale,
                        capacity=p.capacity if online else None, s_gen=p.s_gen if online else None,
-                       n_in=d)
+                       n_in=d, composite=p.composite, dt=ctx.dt)

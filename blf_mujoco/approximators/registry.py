@@ -19,6 +19,7 @@ class ApproximatorContext:
     x_offset: np.ndarray  # (2n,) centre of the constraint box: [q_center, 0]
     x_scale: np.ndarray  # (2n,) half widths of the box: [b1, b2]
     rng: np.random.Generator
+    dt: float  # s, the control period
 
 
 @dataclass(frozen=True)

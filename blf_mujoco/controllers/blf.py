@@ -56,7 +56,7 @@ class BLFController(Controller):
     """The BLF law for n joints; per-step arithmetic in :mod:`blf_mujoco.kernels`."""
 
     #: Recorded signals, in the order of the rows of ``signal_table``.
-    SIGNALS = ("e1", "e2", "e3", "alpha1", "xi", "tau_r", "f_hat", "minv_e3")
+    SIGNALS = ("e1", "e2", "e3", "alpha1", "xi", "tau_r", "f_hat", "minv_e3", "minv_tau")
 
     def __init__(self, n, dt, nominal, approximator, lambda1, lambda2, lambda3, k1, k2, k3, e3_init="zero",
                  tau_d=None, anti_windup=False):
@@ -89,6 +89,10 @@ class BLFController(Controller):
         self.tau_d = np.full(n, np.inf) if tau_d is None else np.asarray(tau_d, dtype=float)  # N m
         self.anti_windup = bool(anti_windup)
         self.xi_update = z()  # the learning signal the update gets
+        # minv_tau = M_n^-1 tau_a (rad/s^2), tau_a the command clipped to +-tau_d: what the nominal
+        # model says the torque does (composite learning predicts with it; the metrics score f_u with
+        # it, docs/composite.md).
+        self._tau_c = z()
         self._tau0 = z()
         self.nn_time_ns = 0  # time spent in the approximator (Python engine), for its share of a step
         self.signals = dict(zip(self.SIGNALS, self.signal_table))
@@ -100,7 +104,7 @@ class BLFController(Controller):
                                   self.k2, self.e1, self.alpha1, self.e2, self.alpha1_dot, self.xi,
                                   self.s, self.X)
         if code:  # the law is undefined here: record no value of another instant
-            for signal in (self.f_hat, self.tau_r, self.e3, self.minv_e3):
+            for signal in (self.f_hat, self.tau_r, self.e3, self.minv_e3, self.minv_tau):
                 signal.fill(np.nan)
             raise breach_from_code(code, self)
 
@@ -135,9 +139,14 @@ class BLFController(Controller):
         self.approximator.evaluate(self.X, self.f_hat)  # (28)
         t1 = time.perf_counter_ns()
         self._torque(q, tau)  # (12), (19)
+        nm = self.nominal
+        kernels.applied_input(nm.model._address, nm.data._address, tau, self.tau_d, self._tau_c, self.minv_tau)
         t2 = time.perf_counter_ns()
+        a = self.approximator
+        if a.composite is not None:  # (C1)-(C2) of docs/composite.md: what the update predicts
+            a.observe(qd, self.minv_tau)
         kernels.anti_windup(self.xi, tau, self.tau_d, self.anti_windup, self.xi_update)
-        self.approximator.update(self.xi_update, self.dt)  # (29)-(30)
+        a.update(self.xi_update, self.dt)  # (29)-(30), or (C4) with composite learning
         self.nn_time_ns += t1 - t0 + time.perf_counter_ns() - t2
 
     def summary(self) -> dict:
@@ -158,7 +167,7 @@ class BLFController(Controller):
                           alpha1_dot=self.alpha1_dot, xi=self.xi, s=self.s, X=self.X, v=self.v,
                           tau_r=self.tau_r, e3_state=self.e3_state, e3=self.e3, minv_e3=self.minv_e3,
                           u=self.u, f_hat=self.f_hat, tau_d=self.tau_d, anti_windup=self.anti_windup,
-                          xi_update=self.xi_update)
+                          xi_update=self.xi_update, minv_tau=self.minv_tau, tau_c=self._tau_c)
         nom = loop.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
         return law, nom, nn, self.signal_table
 
@@ -212,5 +221,6 @@ def build_approximator(table: dict[str, Any], ctx: ControllerContext):
         x_offset=np.concatenate([ctx.q_center, np.zeros(ctx.n)]),
         x_scale=np.concatenate([ctx.b1, ctx.b2]),
         rng=ctx.rng,
+        dt=ctx.dt,
     )
     return entry.build(params, actx)
