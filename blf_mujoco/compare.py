@@ -53,10 +53,16 @@ from blf_mujoco.schema import is_safe_name, validate_table
 #: Bandwidth and damping of the PD and computed-torque presets.
 PRESET_OMEGA = 5.0  # rad/s
 PRESET_ZETA = 1.0
+#: Composite learning of the blf_composite preset (docs/composite.md): gain (1/s) and filter
+#: bandwidth (rad/s), each capped for the control period (gain dt <= 0.5, bandwidth dt <= 0.1).
+COMPOSITE_GAIN = 100.0
+COMPOSITE_BANDWIDTH = 50.0
 
 PRESETS = {
     "scenario": "the scenario's own [controller], unchanged",
     "blf_lwnn": "BLF (the scenario's gains) with the locally weighted NN",
+    "blf_composite": f"blf_lwnn with composite learning (gain {COMPOSITE_GAIN:g} 1/s, bandwidth "
+                     f"{COMPOSITE_BANDWIDTH:g} rad/s; docs/composite.md)",
     "blf_none": "BLF (the scenario's gains) with f_hat = 0: no learning (ablation)",
     "blf_rbf": "BLF (the scenario's gains) with a Gaussian RBF network (grid, or online like the LWNN)",
     "pd": f"PD, kp = M_ii(q0) w^2, kd = 2 zeta M_ii(q0) w, w = {PRESET_OMEGA:g} rad/s, zeta = {PRESET_ZETA:g}",
@@ -75,6 +81,7 @@ CSV_COLUMNS = [
     "violations_q", "violations_qd", "violations_tau", "violations_e1", "violations_e2", "violations_e3",
     "min_margin_q", "min_margin_qd", "min_margin_tau", "min_margin_e1", "min_margin_e2", "min_margin_e3",
     "saturated_fraction", "max_abs_tau", "rms_f_tilde_settled", "nmse_f_settled", "rms_f_tilde_eff_settled",
+    "rms_f_u_tilde_settled",
     "neurons", "wall_time_s", "engine", "stop_reason",
 ]
 
@@ -133,6 +140,11 @@ def preset_table(name: str, scn: scenario.Scenario, res: scenario.Resolved) -> d
         approx = {"kind": "none"}
     elif name == "blf_lwnn":
         approx = own if lw is not None else {"kind": "lwnn"}
+    elif name == "blf_composite":  # the LWNN of blf_lwnn; its own composite table if it has one
+        approx = copy.deepcopy(own) if lw is not None else {"kind": "lwnn"}
+        dt = res.control_dt
+        approx.setdefault("composite", {"gain": min(COMPOSITE_GAIN, 0.5 / dt),
+                                        "bandwidth": min(COMPOSITE_BANDWIDTH, 0.1 / dt)})
     else:  # blf_rbf: the LWNN's layout, learning rate and projection bound where there is one
         approx = {"kind": "rbf"}
         if lw is not None and lw["layout"] == "online":
@@ -233,6 +245,7 @@ def rows(results: list[tuple[Entry, runner.RunResult]]) -> list[dict]:
                 "saturated_fraction": pj("saturated_fraction"), "max_abs_tau": pj("max_abs_tau"),
                 "rms_f_tilde_settled": pj("rms_f_tilde_settled"), "nmse_f_settled": pj("nmse_f_settled"),
                 "rms_f_tilde_eff_settled": pj("rms_f_tilde_eff_settled"),
+                "rms_f_u_tilde_settled": pj("rms_f_u_tilde_settled"),
                 "neurons": m.get("neurons") if approx else None, "wall_time_s": m["wall_time_s"],
                 "engine": m.get("engine", ""), "stop_reason": m["stop_reason"] or "",
             }

@@ -66,6 +66,16 @@ def monotonic_ns(buf):
 _Z_MAX = 18.0  # tanh(18) = 1 - 4.6e-16 < 1 in double precision
 
 
+@njit(cache=True)
+def clip(x, lo, hi):
+    """x clamped to [lo, hi] (a motor's ctrlrange); NaN stays NaN."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
 # ------------------------------------------------------------------------------------ reference
 @njit(cache=True)
 def sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
@@ -279,12 +289,7 @@ def applied_input(m, d, tau, tau_d, tau_c, b):
     nominal model (approximators/composite.py), with the factorisation that :func:`blf_torque` left
     in the nominal data ``d``."""
     for i in range(tau.shape[0]):
-        x = tau[i]
-        if x > tau_d[i]:
-            x = tau_d[i]
-        elif x < -tau_d[i]:
-            x = -tau_d[i]
-        tau_c[i] = x
+        tau_c[i] = clip(tau[i], -tau_d[i], tau_d[i])
     mj_solveM(m, d, b.ctypes.data, tau_c.ctypes.data, 1)
 
 
@@ -413,12 +418,7 @@ def plant_accel(m, d, f, tau_applied, lo, hi, rhs, qdd):
     """q'' = f + M^-1 tau_a without the disturbance, tau_a = clip(tau_applied, lo, hi), with the
     plant's factorisation at the state of the last mj_step1 (ground truth, scoring only)."""
     for i in range(f.shape[0]):
-        x = tau_applied[i]
-        if x < lo[i]:
-            x = lo[i]
-        elif x > hi[i]:
-            x = hi[i]
-        rhs[i] = x
+        rhs[i] = clip(tau_applied[i], lo[i], hi[i])
     mj_solveM(m, d, qdd.ctypes.data, rhs.ctypes.data, 1)
     for i in range(f.shape[0]):
         qdd[i] += f[i]
@@ -430,12 +430,7 @@ def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance):
     mj_step1 for the next period."""
     for i in range(tau.shape[0]):
         qfrc_applied[i] = disturbance[i]
-        x = tau[i]
-        if x < lo[i]:
-            x = lo[i]
-        elif x > hi[i]:
-            x = hi[i]
-        ctrl[i] = x
+        ctrl[i] = clip(tau[i], lo[i], hi[i])
     mj_step2(m, d)
     for _ in range(substeps - 1):
         mj_step(m, d)
