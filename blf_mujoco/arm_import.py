@@ -373,27 +373,24 @@ def load_arm(path: str | Path, joints: Sequence[str] | None = None, lock: Mappin
         raise _err(path, "no hinge or slide joint to actuate")
     if len(set(chosen)) != len(chosen):
         raise _err(path, f"joints {chosen}: a joint is listed twice")
-    ids = []
-    for name in chosen:
+
+    def index(name: str, role: str, cannot: str) -> int:
+        """The id of the hinge or slide joint ``name`` (``role``: "joint" or "lock")."""
         if name not in all_names or not name:
-            raise _err(path, f"joint '{name}': not in the file; joints: {', '.join(movable)}")
+            raise _err(path, f"{role} '{name}': not in the file; joints: {', '.join(movable)}")
         j = all_names.index(name)
         if ref.jnt_type[j] not in (_HINGE, _SLIDE):
-            raise _err(path, f"joint '{name}': a {_JTYPE[int(ref.jnt_type[j])]} joint cannot be "
-                             "actuated (hinge or slide only)")
-        ids.append(j)
+            raise _err(path, f"{role} '{name}': a {_JTYPE[int(ref.jnt_type[j])]} joint cannot be {cannot}")
+        return j
+
+    ids = [index(name, "joint", "actuated (hinge or slide only)") for name in chosen]
     if ids != sorted(ids):
         tree = [all_names[j] for j in sorted(ids)]
         raise _err(path, f"joints {chosen}: not base to tip; the file's tree order is {tree}")
     for name in lock:
         if name in chosen:
             raise _err(path, f"lock '{name}': is one of the chosen joints")
-        if name not in all_names or not name:
-            raise _err(path, f"lock '{name}': not in the file; joints: {', '.join(movable)}")
-        j = all_names.index(name)
-        if ref.jnt_type[j] not in (_HINGE, _SLIDE):
-            raise _err(path, f"lock '{name}': a {_JTYPE[int(ref.jnt_type[j])]} joint cannot be locked "
-                             "at one value")
+        index(name, "lock", "locked at one value")
     chain_bodies = {b for j in ids for b in _ancestors(ref, int(ref.jnt_bodyid[j]))}
     for j in range(ref.njnt):
         if ref.jnt_type[j] == _FREE and int(ref.jnt_bodyid[j]) in chain_bodies:

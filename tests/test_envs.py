@@ -3,12 +3,10 @@
 import numpy as np
 import pytest
 from dm_control.rl import control
+from same_run import assert_same_run
 
 from blf_mujoco import envs, runner, scenario
 from blf_mujoco.errors import ScenarioError
-
-# Metrics that depend on the machine's speed or name the engine, not on the run.
-_TIMING = {"wall_time_s", "realtime_factor", "engine", "nn_time_share"}
 
 
 def _episode(env, policy):
@@ -25,15 +23,6 @@ def _runner(root, overrides, name="paper_one_link"):
     return result
 
 
-def _assert_same_run(a, b):
-    assert a.series.keys() == b.series.keys()
-    for key in a.series:
-        np.testing.assert_array_equal(a.series[key], b.series[key], err_msg=key)
-    ma = {k: v for k, v in a.metrics.items() if k not in _TIMING}
-    mb = {k: v for k, v in b.metrics.items() if k not in _TIMING}
-    np.testing.assert_equal(ma, mb)  # NaN == NaN here (settled metrics of a run stopped early)
-
-
 @pytest.mark.parametrize("overrides", [
     ["sim.t_end=2.5"],  # runs to the end: ok
     ["sim.t_end=5", "constraints.tau_d=2.0"],  # torque-starved: e2 reaches its barrier at t = 0.075 s
@@ -45,7 +34,7 @@ def test_paper_controller_as_policy_gives_the_runners_series_and_metrics(root, o
     r_env, r_run = env.task.result(), _runner(root, overrides)
     assert steps == len(r_run.series["t"]) and ts.discount == (1.0 if r_run.status == "ok" else 0.0)
     assert r_env.metrics["engine"] == "dm_control"
-    _assert_same_run(r_env, r_run)
+    assert_same_run(r_env, r_run)
     assert r_env.metrics["violations"].keys() == {"q", "qd", "tau", "e1", "e2", "e3"}
 
 
@@ -62,9 +51,9 @@ def test_injections_are_replayed_in_every_episode_as_in_the_runner(root):
     _episode(env, policy)
     r_run = _runner(root, overrides, "paper_one_link_stress")
     assert np.any(r_run.series["disturbance"]) and len(env.task.setup.payload.steps()) == 1
-    _assert_same_run(env.task.result(), r_run)
+    assert_same_run(env.task.result(), r_run)
     _episode(env, policy)  # the payload's mass and the delay line start again as they were
-    _assert_same_run(env.task.result(), r_run)
+    assert_same_run(env.task.result(), r_run)
 
 
 def test_observations_actions_and_a_plain_agent(root):
@@ -101,7 +90,7 @@ def test_each_episode_gets_a_fresh_controller_and_the_viewer_runtime_drives_it(r
     _episode(env, policy)
     first = env.task.result()
     _episode(env, policy)  # the LWNN starts again from its initial weights
-    _assert_same_run(env.task.result(), first)
+    assert_same_run(env.task.result(), first)
     # dm_control.viewer.launch(env, policy=policy) steps the environment through this runtime;
     # run it headless, without a window.
     rt = runtime.Runtime(env, policy)
@@ -110,7 +99,7 @@ def test_each_episode_gets_a_fresh_controller_and_the_viewer_runtime_drives_it(r
         if rt.state == runtime.State.STOPPED:
             break
     assert rt.state == runtime.State.STOPPED
-    _assert_same_run(env.task.result(), _runner(root, overrides))
+    assert_same_run(env.task.result(), _runner(root, overrides))
 
 
 def test_invalid_scenarios_raise_the_runners_errors(root):

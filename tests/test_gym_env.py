@@ -5,6 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
+from same_run import TIMING, assert_same_run
 
 from blf_mujoco import runner, scenario
 from blf_mujoco.errors import ScenarioError
@@ -13,8 +14,6 @@ gym = pytest.importorskip("gymnasium")  # a dependency of blf_mujoco.gym_env onl
 check_env = pytest.importorskip("gymnasium.utils.env_checker").check_env
 gym_env = pytest.importorskip("blf_mujoco.gym_env")
 
-# Metrics that depend on the machine's speed or name the engine, not on the run.
-_TIMING = {"wall_time_s", "realtime_factor", "engine", "nn_time_share"}
 _SHORT = ["sim.t_end=0.3", "metrics.settle_time=0.1"]
 
 
@@ -35,15 +34,6 @@ def _episode(env, policy, seed=None):
 def _runner(name, overrides):
     _, result = runner.run_scenario(scenario.load(name, overrides), None)
     return result
-
-
-def _assert_same_run(a, b):
-    assert a.series.keys() == b.series.keys()
-    for key in a.series:
-        np.testing.assert_array_equal(a.series[key], b.series[key], err_msg=key)
-    ma = {k: v for k, v in a.metrics.items() if k not in _TIMING}
-    mb = {k: v for k, v in b.metrics.items() if k not in _TIMING}
-    np.testing.assert_equal(ma, mb)  # NaN == NaN here (settled metrics of a run stopped early)
 
 
 def test_registered_and_passes_the_gymnasium_checker():
@@ -104,13 +94,13 @@ def test_paper_controller_as_policy_gives_the_runners_series_and_metrics(name, o
     steps = _episode(env, gym_env.ControllerPolicy(env))
     r_env, r_run = env.unwrapped.result(), _runner(name, overrides)
     assert len(steps) == len(r_run.series["t"])
-    _assert_same_run(r_env, r_run)
+    assert_same_run(r_env, r_run)
     assert r_env.metrics["violations"].keys() == {"q", "qd", "tau", "e1", "e2", "e3"}
     *_, (reward, terminated, truncated, info) = steps
     assert (terminated, truncated) == ((False, True) if r_run.status == "ok" else (True, False))
     assert info["status"] == r_run.status and info["stop_reason"] == r_run.stop_reason
-    np.testing.assert_equal({k: v for k, v in info["metrics"].items() if k not in _TIMING},
-                            {k: v for k, v in r_run.metrics.items() if k not in _TIMING})
+    np.testing.assert_equal({k: v for k, v in info["metrics"].items() if k not in TIMING},
+                            {k: v for k, v in r_run.metrics.items() if k not in TIMING})
     # Over the episode the costs sum to the metrics' violations of q, qd and tau.
     total = sum(sum(r_run.metrics["violations"][k]) for k in ("q", "qd", "tau"))
     assert sum(s[3]["cost"] for s in steps) == total
@@ -128,14 +118,14 @@ def test_seeds_replay_episodes_and_match_the_runner_with_that_seed():
     policy = gym_env.ControllerPolicy(env)
     _episode(env, policy)  # the first unseeded reset: the scenario's own seed, the runner's run
     assert env.unwrapped.scenario_seed == 7
-    _assert_same_run(env.unwrapped.result(), _runner("paper_one_link_stress", overrides))
+    assert_same_run(env.unwrapped.result(), _runner("paper_one_link_stress", overrides))
     _episode(env, policy, seed=5)
     five = env.unwrapped.result()
-    _assert_same_run(five, _runner("paper_one_link_stress", overrides + ["scenario.seed=5"]))
+    assert_same_run(five, _runner("paper_one_link_stress", overrides + ["scenario.seed=5"]))
     _episode(env, policy, seed=6)
     assert not np.array_equal(env.unwrapped.result().series["q_meas"], five.series["q_meas"])
     _episode(env, policy, seed=5)  # the same seed: the same episode (the payload mass restored)
-    _assert_same_run(env.unwrapped.result(), five)
+    assert_same_run(env.unwrapped.result(), five)
     # Unseeded resets after a seeded one draw their scenario seeds from env.np_random: reproducible.
     drawn = []
     for _ in range(2):
