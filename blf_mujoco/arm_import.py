@@ -1,7 +1,7 @@
 """Import an arm from any MJCF (``.xml``) or URDF (``.urdf``) file.
 
 :func:`load_arm` turns a robot file into a spec that follows the arm conventions of
-:func:`blf_mujoco.models.check_arm` (hinge/slide joints only, nq = nv = njnt = nu, one torque motor
+:func:`blf_mujoco.arms.check_arm` (hinge/slide joints only, nq = nv = njnt = nu, one torque motor
 per joint with gear 1, in joint order):
 
 1. URDF only: ``package://NAME/...`` mesh paths are resolved against the installed
@@ -23,7 +23,7 @@ per joint with gear 1, in joint order):
    along the slide axis, by ``value - ref``). A free joint above a chosen joint (a floating base) is
    an error.
 4. Every actuator is deleted and one ``<motor>`` per chosen joint is added (gear 1, ctrllimited,
-   named ``<joint>_motor``; :func:`models.compile_plant` sets ctrlrange = tau_d). Equality
+   named ``<joint>_motor``; :func:`arms.compile_plant` sets ctrlrange = tau_d). Equality
    constraints, tendons that wrap removed joints and sensors of removed elements are deleted: the
    arm is an open chain of independent joints. Joint friction loss is set to 0 and the joints'
    ``actuatorfrcrange`` is removed (recorded in :class:`ArmLimits`; the motors' ctrlrange is the
@@ -32,7 +32,7 @@ per joint with gear 1, in joint order):
    added when the file has none; RK4 becomes Euler (the plant does not support RK4); URDFs get
    timestep 1 ms and Euler, like :mod:`blf_mujoco.robots`.
 6. Every body's compiled mass and inertia is written into the spec as an explicit inertial (also
-   those MuJoCo derives from geoms), so :func:`models.scale_masses` (``[nominal] mass_scale``)
+   those MuJoCo derives from geoms), so :func:`arms.scale_masses` (``[nominal] mass_scale``)
    scales all of them.
 7. Every keyframe is restricted to the chosen joints (qpos, qvel; ctrl and act cleared); a ``home``
    keyframe is kept: the file's ``home``, else its first keyframe, else q = 0 clamped into the
@@ -81,7 +81,7 @@ class ArmLimits:
     sources: dict[str, str] = field(default_factory=dict)  # which element each limit came from
 
     def as_dict(self) -> dict[str, np.ndarray]:
-        """The ``{"lower", "upper", "velocity", "effort"}`` dict of :class:`models.ModelEntry` limits."""
+        """The ``{"lower", "upper", "velocity", "effort"}`` dict of :class:`arms.ModelEntry` limits."""
         return {"lower": self.q_lo, "upper": self.q_hi, "velocity": self.qd_max, "effort": self.tau_max}
 
 
@@ -348,7 +348,7 @@ def _by_id(elements, count: int, path: Path, kind: str) -> list:
 
 def _explicit_inertias(spec: mujoco.MjSpec, model: mujoco.MjModel, path: Path) -> int:
     """Write every body's compiled mass and inertia into the spec (geom-derived ones included), so
-    that :func:`models.scale_masses` scales all of them. Returns how many were derived from geoms."""
+    that :func:`arms.scale_masses` scales all of them. Returns how many were derived from geoms."""
     bodies = _by_id(spec.bodies, model.nbody, path, "body")
     derived = 0
     for b in range(1, model.nbody):
@@ -406,7 +406,7 @@ def _add_scene(spec: mujoco.MjSpec, model: mujoco.MjModel, contacts: bool) -> No
 
 def load_arm(path: str | Path, joints: Sequence[str] | None = None, lock: Mapping[str, float] | None = None,
              contacts: bool = False) -> tuple[mujoco.MjSpec, ArmLimits, list[str]]:
-    """An arm from any MJCF (.xml) or URDF (.urdf) file: the spec (ready for models.compile_plant /
+    """An arm from any MJCF (.xml) or URDF (.urdf) file: the spec (ready for arms.compile_plant /
     compile_nominal), its limits, and the report lines (what was removed, locked or replaced)."""
     path = Path(path)
     lock = {str(k): float(v) for k, v in (lock or {}).items()}
@@ -417,12 +417,12 @@ def load_arm(path: str | Path, joints: Sequence[str] | None = None, lock: Mappin
     urdf = suffix == ".urdf"
     if suffix not in (".urdf", ".xml", ".mjcf"):
         raise _err(path, f"unknown file type '{path.suffix}' (expected .xml or .urdf)")
-    from blf_mujoco import models
+    from blf_mujoco import arms
 
     mimics: dict[str, str] = {}
     # MuJoCo's warnings while it reads the file (e.g. "XML contains a 'NaN'") are kept until the
     # file is known to be good: a refused file is the one line of its error.
-    with models.mujoco_warnings_captured() as parse_warnings:
+    with arms.mujoco_warnings_captured() as parse_warnings:
         try:
             if urdf:
                 text, urdf_lim, mimics = _prepare_urdf(path, report)
@@ -446,7 +446,7 @@ def load_arm(path: str | Path, joints: Sequence[str] | None = None, lock: Mappin
     if failed is not None:
         raise _err(path, f"does not compile: {failed}")
     try:
-        models.check_finite(ref)  # NaN or inf anywhere in the compiled model: one line naming the element
+        arms.check_finite(ref)  # NaN or inf anywhere in the compiled model: one line naming the element
     except ValueError as exc:
         raise _err(path, str(exc)) from None
 
@@ -703,14 +703,14 @@ def load_arm(path: str | Path, joints: Sequence[str] | None = None, lock: Mappin
     _add_scene(spec, model, contacts)
     try:
         model = spec.compile()
-        models.check_arm(model)
+        arms.check_arm(model)
     except ValueError as exc:
         raise _err(path, f"imported arm: {exc}") from None
     report.insert(0, f"{path.name}: {n} joint(s) {', '.join(chosen)}; limits q: {lim.sources['q']}, "
                      f"qd: {lim.sources['qd']}, tau: {lim.sources['tau']}")
     for message in parse_warnings:  # the file is good: MuJoCo's word on it is passed on
         report.append(f"MuJoCo warned while reading the file: {message}")
-        models.log_mujoco_warning(message)
+        arms.log_mujoco_warning(message)
     return spec, lim, report
 
 

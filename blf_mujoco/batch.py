@@ -91,9 +91,9 @@ def code_identity() -> str:
             h.update(str(p.relative_to(root)).encode())
             h.update(p.read_bytes())
     # The shipped models and scenarios (top-level folders in a checkout, package data in a wheel).
-    from blf_mujoco import models, scenario
+    from blf_mujoco import arms, scenario
 
-    for folder in {Path(models.MODELS_DIR).resolve(), Path(scenario.SCENARIOS_DIR).resolve()}:
+    for folder in {Path(arms.MODELS_DIR).resolve(), Path(scenario.SCENARIOS_DIR).resolve()}:
         if root not in folder.parents:
             for p in sorted(folder.rglob("*")):
                 if p.is_file() and "__pycache__" not in p.parts:

@@ -68,12 +68,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from blf_mujoco import batch, outputs, presets, stats, sweep
+from blf_mujoco import batch, outputs, presets, shipped, stats, sweep
 from blf_mujoco.errors import ConfigValueError, ScenarioError
 from blf_mujoco.schema import SafeName, StrictModel, validate_table
 
 #: The shipped suites (package data): ``blf-mujoco benchmark NAME`` finds ``NAME.toml`` here.
-SUITES_DIR = Path(__file__).resolve().parent / "scenarios" / "benchmarks"
+SUITES_DIR = shipped.SUITES_DIR
 #: The level of each binding kind by default (a fraction of its bound).
 DEFAULT_LEVEL = {"position": 0.97, "speed": 0.97, "torque": 1.0, "infeasible": 1.1}
 

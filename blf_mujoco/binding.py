@@ -62,7 +62,7 @@ def torque_profile(res, payload: float | None = None, t_end: float | None = None
     """Peak abs(tau_j) / tau_d_j along the reference (per joint) with the plant's exact model:
     tau = M(y_d) y_d'' + bias(y_d, y_d') - passive(y_d, y_d'), sampled at :data:`TORQUE_RATE`
     (``payload``: kg on the last body, instead of the scenario's)."""
-    from blf_mujoco import injection, models
+    from blf_mujoco import arms, injection
     from blf_mujoco.reference import build_reference
 
     cfg = res.cfg
@@ -77,7 +77,7 @@ def torque_profile(res, payload: float | None = None, t_end: float | None = None
         drawn["payload_mass"] = payload
         plant_cfg = plant_cfg.model_copy(update={"payload": payload_cfg})
     injection.apply_plant_error(spec, plant_cfg, drawn)
-    model = models.compile_plant(spec, res.tau_d)
+    model = arms.compile_plant(spec, res.tau_d)
     data = mujoco.MjData(model)
     ref = build_reference(res.reference, res.n)
     horizon = cfg.sim.t_end if t_end is None else t_end
@@ -98,9 +98,9 @@ def torque_profile(res, payload: float | None = None, t_end: float | None = None
 def payload_offset(res) -> list[float]:
     """The centre of mass of the arm's last body, in its frame (m): where the torque condition's
     payload sits (a payload at the body's origin would sit on the joint axis)."""
-    from blf_mujoco import models
+    from blf_mujoco import arms
 
-    model = models.compile_nominal(res.build_spec())
+    model = arms.compile_nominal(res.build_spec())
     return [float(v) for v in model.body_ipos[model.nbody - 1]]
 
 

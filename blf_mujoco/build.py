@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from blf_mujoco import controllers, injection, kernels, models, plugins
+from blf_mujoco import arms, controllers, injection, kernels, plugins
 from blf_mujoco.constraints import BoxConstraint
 from blf_mujoco.controllers import Controller, ControllerContext
 from blf_mujoco.errors import BarrierBreach, ConfigValueError, OutsideDomain
@@ -156,7 +156,7 @@ def build(res: Resolved) -> Setup:
         def plant_model():
             spec = res.build_spec()
             injection.apply_plant_error(spec, cfg.plant, drawn)
-            return models.compile_plant(spec, res.tau_d, cfg.sim.timestep, cfg.sim.integrator)
+            return arms.compile_plant(spec, res.tau_d, cfg.sim.timestep, cfg.sim.integrator)
 
         try:
             plant = Plant(plant_model())
@@ -164,7 +164,7 @@ def build(res: Resolved) -> Setup:
             key = "plant.mass_scale" if drawn["mass_scale"] != 1.0 else "plant"
             raise ConfigValueError(key, f"MuJoCo cannot compile the plant's model: {exc}") from None
         try:
-            nominal = NominalModel(models.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
+            nominal = NominalModel(arms.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
         except ValueError as exc:
             raise ConfigValueError("nominal.mass_scale", f"MuJoCo cannot compile the nominal model: {exc}") from None
         reference = build_reference(res.reference, n)
@@ -188,7 +188,7 @@ def build(res: Resolved) -> Setup:
             raise
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's builder: one line, whatever it raised
             raise _raised("the builder of", res.controller.kind, exc) from None
-        controller = plugins.check_built("controllers", res.controller.kind, built, "controller.kind")
+        controller = controllers.CONTROLLERS.check_built(res.controller.kind, built, "controller.kind")
         check_controller(controller, n, res.controller.kind)
     except ConfigValueError as exc:
         raise scn.error(exc.key, exc.message) from None

@@ -205,17 +205,17 @@ def _vec3(value, key):
 def _build_cartesian(p: CartesianRefCfg, n: int) -> CartesianPath:
     import time
 
-    from blf_mujoco import models
+    from blf_mujoco import arms
 
     try:
-        entry = models.get_model(p.model)
+        entry = arms.get_model(p.model)
     except KeyError as exc:
         raise ConfigValueError("reference.model", str(exc.args[0])) from None
     try:
         mparams = entry.params(**p.model_params)
     except Exception as exc:  # pydantic's ValidationError: one line
         raise ConfigValueError("reference.model_params", str(exc).splitlines()[0]) from None
-    model = models.compile_nominal(entry.builder(mparams))
+    model = arms.compile_nominal(entry.builder(mparams))
     if model.nq != n:
         raise ConfigValueError("reference.model", f"model {p.model!r} has {model.nq} joints, the scenario {n}")
     if p.q0 is not None:

@@ -274,12 +274,12 @@ def cmd_init(args) -> int:
 
 def cmd_list(args) -> int:
     from blf_mujoco import plugins
+    from blf_mujoco.registry import registries
     from blf_mujoco.scenario import shipped_scenarios
 
     plugins.load_entry_points()
-    for label, registry in (("models", "models"), ("controllers", "controllers"),
-                            ("approximators", "approximators"), ("references", "references")):
-        entries = plugins.origins(registry)
+    for label, reg in registries().items():  # models, controllers, approximators, references, presets
+        entries = reg.origins()
         print(f"{label + ':':15s}" + ", ".join(k for k, o in entries.items() if o == "built in"))
         for kind, origin in entries.items():
             if origin != "built in":

@@ -22,7 +22,7 @@ import math
 import mujoco
 import numpy as np
 
-from blf_mujoco import models
+from blf_mujoco import arms
 from blf_mujoco.errors import ConfigValueError
 
 OMEGA_DT_JOINT = 0.05  # target omega dt per joint (the diagonal estimate)
@@ -58,21 +58,21 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
     if joints and len(joints) > MAX_JOINTS:
         raise ConfigValueError("--joints", f"{len(joints)} joints: init writes starters for arms of at most {MAX_JOINTS}")
     plugins.ensure("models", model_name, "MODEL")
-    if model_name not in models.model_names():
-        raise ConfigValueError("MODEL", f"unknown model {model_name!r}; known: {', '.join(models.model_names())}")
-    entry = models.get_model(model_name)
+    if model_name not in arms.model_names():
+        raise ConfigValueError("MODEL", f"unknown model {model_name!r}; known: {', '.join(arms.model_names())}")
+    entry = arms.get_model(model_name)
     try:
         params = entry.params(**file_params) if file_params is not None else entry.params()
         entry.builder(params)
     except ValueError as exc:  # the importer's one line (an unknown joint, a floating base, NaN, ...)
         raise ConfigValueError("MODEL", getattr(exc, "message", str(exc)).strip().splitlines()[-1]) from None
-    m = models.compile_nominal(entry.builder(params))
+    m = arms.compile_nominal(entry.builder(params))
     if m.nu > MAX_JOINTS:
         raise ConfigValueError("MODEL", f"the arm has {m.nu} joints: init writes starters for arms of at most "
                                         f"{MAX_JOINTS} (choose the chain with --joints)" if file_params else
                                         f"the model has {m.nu} joints: init writes starters for arms of at most {MAX_JOINTS}")
     try:
-        joints = joints_chosen = models.check_arm(m)
+        joints = joints_chosen = arms.check_arm(m)
     except ValueError as exc:  # a registered model off the conventions (a NaN parameter, ...)
         raise ConfigValueError("MODEL", f"{model_name}: {exc}") from None
     n = len(joints)
@@ -86,7 +86,7 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
     mujoco.mj_forward(m, d0)
     M0 = np.zeros((n, n))
     mujoco.mj_fullM(m, d0, M0)
-    lim0 = models.model_limits(entry, params, m)
+    lim0 = arms.model_limits(entry, params, m)
     v0 = np.asarray(lim0["velocity"], float)
     k2_est = np.where(np.isfinite(v0) & (v0 > 0), np.minimum(1.0, 0.5 * v0), 1.0)
     # (a) damping / inertia time constants of a few control periods; (b) links so light that the k3
@@ -99,11 +99,11 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
     if need > 0 and "armature" in type(params).model_fields:
         armature = float(f"{need * 1.2 + float(params.armature):.2g}")
         params = params.model_copy(update={"armature": armature})
-        m = models.compile_nominal(entry.builder(params))
+        m = arms.compile_nominal(entry.builder(params))
         why = ("damping / inertia time constants below 20 control periods" if np.max(need_damping) >= np.max(need_gravity)
                else "links too light for the k3 that carries their gravity at this control rate")
         notes.append(f"{why}: [model.params] armature = {armature:g} kg m^2 added (rotor inertia the file omits)")
-    lim = models.model_limits(entry, params, m)
+    lim = arms.model_limits(entry, params, m)
     lo, hi = np.asarray(lim["lower"], float), np.asarray(lim["upper"], float)
     vel, eff = np.asarray(lim["velocity"], float), np.asarray(lim["effort"], float)
     ranged = np.isfinite(hi - lo) & (hi - lo > 0)

@@ -140,7 +140,7 @@ PAYLOAD_BODY = "blf_payload"
 def apply_plant_error(spec: mujoco.MjSpec, cfg: PlantCfg, drawn: dict) -> None:
     """Scale masses, add damping and friction loss, and attach the payload body (massless until
     t_on) to the plant's spec."""
-    from blf_mujoco.models import scale_masses
+    from blf_mujoco.arms import scale_masses
 
     if drawn["mass_scale"] != 1.0:
         scale_masses(spec, drawn["mass_scale"])

@@ -24,7 +24,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from blf_mujoco.models import check_arm  # also routes MuJoCo's warnings to the "mujoco" logger
+from blf_mujoco.arms import check_arm  # also routes MuJoCo's warnings to the "mujoco" logger
 
 # Warnings that mean the simulation itself broke down (non-finite or exploding state).
 _DIVERGENCE_WARNINGS = (

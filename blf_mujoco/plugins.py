@@ -1,12 +1,14 @@
 """Components from the user's own code: controllers, approximators, reference kinds and models.
 
-Three ways in, for each of the four registries:
+Three ways in, for each registry (:mod:`blf_mujoco.registry`: controllers, approximators,
+references, models, compare presets):
 
 - ``--plugin MODULE`` (repeatable, on every command): imports the module (a name or a ``.py``
   file, imported under its stem) first; sweep and benchmark workers, local or Dask, import the
   same plugins before their first run.
 - **entry points** of installed packages, in the groups ``blf_mujoco.controllers``,
-  ``blf_mujoco.approximators``, ``blf_mujoco.references`` and ``blf_mujoco.models``: the entry's
+  ``blf_mujoco.approximators``, ``blf_mujoco.references``, ``blf_mujoco.models`` and
+  ``blf_mujoco.presets``: the entry's
   name is the kind, its object a registered builder (or a module that registers them). They are
   loaded the first time a kind is not found, and by ``blf-mujoco list``.
 - **by reference in a scenario**: ``kind = "package.module:factory"`` (``model.name`` for a model)
@@ -22,7 +24,7 @@ user allowed (``--allow-import MODULE``, :func:`allow_import`: it is imported wh
 names it); a file path (``evil.py:f``) is refused whatever the flags (:func:`ensure`). The factory
 is looked up in the module's namespace (no ``__getattr__`` runs) and must be a registered builder.
 
-:func:`origins` says where each registered entry came from (``blf-mujoco list`` shows it).
+:meth:`Registry.origin` says where each registered entry came from (``blf-mujoco list`` shows it).
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
-from dataclasses import dataclass, replace
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, Literal
@@ -38,23 +39,11 @@ from typing import Any, Literal
 from pydantic import create_model
 
 from blf_mujoco.errors import ConfigValueError, describe_exception
+from blf_mujoco.registry import HOMES, describe_value, registries, registry  # noqa: F401  (describe_value: build.py)
 
-
-@dataclass(frozen=True)
-class _Registry:
-    module: str  # where the registry lives
-    key_field: str  # the entry's own name field ("kind" or "name")
-    group: str  # the entry-point group
-
-
-REGISTRIES = {
-    "controllers": _Registry("blf_mujoco.controllers.base", "kind", "blf_mujoco.controllers"),
-    "approximators": _Registry("blf_mujoco.approximators.registry", "kind", "blf_mujoco.approximators"),
-    "references": _Registry("blf_mujoco.reference", "kind", "blf_mujoco.references"),
-    "models": _Registry("blf_mujoco.models", "name", "blf_mujoco.models"),
-}
-
-_ORIGIN: dict[tuple[str, str], str] = {}  # (registry, kind) -> where it came from
+#: The registries a plugin can extend (blf_mujoco.registry.HOMES): controllers, approximators,
+#: references, models and compare presets.
+REGISTRY_NAMES = tuple(HOMES)
 #: The specs loaded in this process, in order (sweep workers load the same): the --plugin ones, and
 #: each --allow-import as ``--allow-import=NAME`` (no --plugin spec has that form).
 _LOADED: list[str] = []
@@ -68,21 +57,14 @@ _ENTRY_POINTS_LOADED = False
 _FILE_ENDINGS = (".py", ".pyw", ".pyc", ".pyo", ".pyz", ".so", ".pyd")
 
 
-def _table(registry: str) -> dict:
-    # Import the package first: it registers the built-in kinds.
-    importlib.import_module({"controllers": "blf_mujoco.controllers",
-                             "approximators": "blf_mujoco.approximators"}.get(registry, REGISTRIES[registry].module))
-    return importlib.import_module(REGISTRIES[registry].module)._REGISTRY
-
-
 def _snapshot() -> dict[str, set[str]]:
-    return {name: set(_table(name)) for name in REGISTRIES}
+    return {name: set(reg.kinds()) for name, reg in registries().items()}
 
 
 def _record(before: dict[str, set[str]], origin: str) -> None:
-    for name, kinds in _snapshot().items():
-        for kind in kinds - before[name]:
-            _ORIGIN.setdefault((name, kind), origin)
+    for name, reg in registries().items():
+        for kind in set(reg.kinds()) - before[name]:
+            reg.note_origin(kind, origin)
 
 
 def _import(spec: str):
@@ -172,7 +154,7 @@ def load_entry_points() -> None:
     if _ENTRY_POINTS_LOADED:
         return
     _ENTRY_POINTS_LOADED = True
-    for name, reg in REGISTRIES.items():
+    for name, reg in registries().items():
         for ep in entry_points(group=reg.group):
             before = _snapshot()
             dist = ep.dist.name if ep.dist is not None else "?"
@@ -184,35 +166,26 @@ def load_entry_points() -> None:
             _LOADED_MODULES.add(ep.module)
             origin = f"entry point {ep.name} ({dist})"
             _record(before, origin)
-            if callable(obj) and ep.name not in _table(name):
+            if callable(obj) and ep.name not in reg:
                 _alias(name, ep.name, obj, origin)
 
 
-def _find_entry(registry: str, obj):
-    for entry in _table(registry).values():
-        if entry.build is obj:
-            return entry
-    return None
-
-
-def _alias(registry: str, alias: str, obj, origin: str):
+def _alias(name: str, alias: str, obj, origin: str):
     """Register the entry built by ``obj`` under ``alias`` too (its params accept that kind)."""
-    entry = _find_entry(registry, obj)
+    reg = registry(name)
+    entry = next((e for e in reg.entries() if getattr(e, "build", None) is obj), None)
     if entry is None:
         raise ConfigValueError("", f"{alias!r} names {obj!r}, which is not registered with the "
-                                   f"{registry} registry's decorator")
-    reg = REGISTRIES[registry]
-    params = entry.params
-    if "kind" in params.model_fields:  # the alias is the kind a scenario gives: accept it
-        params = create_model(params.__name__, __base__=params, __module__=params.__module__,
-                              kind=(Literal[alias], alias))
-    aliased = replace(entry, **{reg.key_field: alias, "params": params})
-    _table(registry)[alias] = aliased
-    _ORIGIN[(registry, alias)] = origin
-    return aliased
+                                   f"{name} registry's decorator")
+    changes = {}
+    params = getattr(entry, "params", None)
+    if params is not None and "kind" in params.model_fields:  # the alias is the kind a scenario gives: accept it
+        changes["params"] = create_model(params.__name__, __base__=params, __module__=params.__module__,
+                                         kind=(Literal[alias], alias))
+    return reg.alias(alias, entry, origin, **changes)
 
 
-def ensure(registry: str, kind: Any, key: str) -> None:
+def ensure(name: str, kind: Any, key: str) -> None:
     """Make ``kind`` known in ``registry`` if it can be: an unknown plain kind triggers the entry
     points; ``module:factory`` is aliased if ``module`` is loaded (``--plugin``, an entry point)
     or allowed (``--allow-import``: imported now). Failures are ConfigValueErrors on ``key`` (one
@@ -224,7 +197,7 @@ def ensure(registry: str, kind: Any, key: str) -> None:
         problem = module_name_problem(module_name)
         if problem:
             raise ConfigValueError(key, f"{kind!r}: {problem}")
-    if kind in _table(registry):
+    if kind in registry(name):
         return
     if not colon:
         load_entry_points()
@@ -248,49 +221,11 @@ def ensure(registry: str, kind: Any, key: str) -> None:
     if obj is None:
         raise ConfigValueError(key, f"{module_name!r} has no {attr!r}")
     try:
-        _alias(registry, kind, obj, f"{kind} (named in a scenario)")
+        _alias(name, kind, obj, f"{kind} (named in a scenario)")
     except ConfigValueError as exc:
         raise ConfigValueError(key, exc.message) from None
 
 
-def describe_kind(registry: str, kind: str) -> str:
-    """``'kind'``, and where it came from when it is not built in: ``'sat_pd' (--plugin x.py)``."""
-    origin = origins(registry).get(kind)
-    return f"{kind!r}" if origin in (None, "built in") else f"{kind!r} ({origin})"
-
-
-def describe_value(obj) -> str:
-    """``None``, or the type and a short repr: ``str 'oops'``."""
-    if obj is None:
-        return "None"
-    text = repr(obj)
-    return f"{type(obj).__name__} {text if len(text) <= 40 else text[:37] + '...'}"
-
-
-#: What each registry's builder must return: (module, class), named so in errors.
-_BUILT = {"controllers": ("blf_mujoco.controllers", "Controller"),
-          "approximators": ("blf_mujoco.approximators", "Approximator"),
-          "references": ("blf_mujoco.reference", "Reference"),
-          "models": ("mujoco", "MjSpec")}
-
-
-def check_built(registry: str, kind: str, obj, key: str):
-    """``obj``, what the builder of ``kind`` returned, if it is what ``registry``'s builders
-    return; else a ConfigValueError on ``key`` saying what it returned and what was expected (a
-    plugin's builder that returns a string or None fails here, in one line, not later)."""
-    module, name = _BUILT[registry]
-    if not isinstance(obj, getattr(importlib.import_module(module), name)):
-        raise ConfigValueError(key, f"the builder of {describe_kind(registry, kind)} returned {describe_value(obj)}; "
-                                    f"expected a {module}.{name}")
-    return obj
-
-
-def origins(registry: str) -> dict[str, str]:
-    """Where each entry of ``registry`` came from: "built in", "--plugin X", "entry point ...",
-    or the ``module:factory`` string that named it."""
-    out = {}
-    for kind, entry in sorted(_table(registry).items()):
-        module = getattr(entry.build, "__module__", "") or ""
-        default = "built in" if module.startswith("blf_mujoco") else f"module {module}"
-        out[kind] = _ORIGIN.get((registry, kind), default)
-    return out
+def describe_kind(name: str, kind: str) -> str:
+    """``'kind'``, with where it came from when it is not built in (:meth:`Registry.describe`)."""
+    return registry(name).describe(kind)

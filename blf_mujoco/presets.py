@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from blf_mujoco.errors import ConfigValueError, ScenarioError
+from blf_mujoco.registry import Registry
 
 #: Bandwidth and damping of the PD and computed-torque presets.
 PRESET_OMEGA = 5.0  # rad/s
@@ -55,27 +56,27 @@ class Preset:
     build: Callable
 
 
-_PRESETS: dict[str, Preset] = {}
+#: The compare presets (blf_mujoco.registry.Registry; entry-point group ``blf_mujoco.presets``).
+PRESETS: Registry[Preset] = Registry("presets", "controller preset", key_field="name", group="blf_mujoco.presets")
 
 
 def register_preset(name: str, description: str):
     """Decorator: register ``build(scn, res) -> controller table`` as the preset ``name``."""
 
     def deco(build):
-        if name in _PRESETS:
-            raise ValueError(f"preset {name!r} registered twice")
-        _PRESETS[name] = Preset(name, description, build)
+        PRESETS.add(Preset(name, description, build))
         return build
 
     return deco
 
 
 def preset_names() -> list[str]:
-    return list(_PRESETS)
+    """The presets in the order they were registered (the order of compare's tables)."""
+    return PRESETS.keys_in_order()
 
 
 def get_preset(name: str) -> Preset:
-    return _PRESETS[name]
+    return PRESETS.get(name)
 
 
 def merge(base: dict, over: dict) -> dict:
@@ -91,10 +92,10 @@ def merge(base: dict, over: dict) -> dict:
 
 def _nominal_diag(res) -> list[float]:
     """Diagonal of the nominal M(q0) (kg m^2), for the PD presets' gains."""
-    from blf_mujoco import models
+    from blf_mujoco import arms
     from blf_mujoco.plant import NominalModel
 
-    nom = NominalModel(models.compile_nominal(res.build_spec(), res.cfg.nominal.mass_scale))
+    nom = NominalModel(arms.compile_nominal(res.build_spec(), res.cfg.nominal.mass_scale))
     return [float(v) for v in np.diag(nom.update(res.q0))]
 
 
@@ -207,7 +208,7 @@ def controller_table(name: str, scn, res, tables: dict[str, dict], where: str) -
     from blf_mujoco.schema import validate_table
 
     over = tables.get(name, {})
-    if name in _PRESETS:
+    if name in PRESETS:
         try:
             preset = preset_table(name, scn, res)
         except ScenarioError:
@@ -215,7 +216,7 @@ def controller_table(name: str, scn, res, tables: dict[str, dict], where: str) -
                 raise
             preset = None
         if preset is not None and over.get("kind", preset["kind"]) == preset["kind"]:
-            return merge(preset, over), _PRESETS[name].description
+            return merge(preset, over), PRESETS.get(name).description
     if over:
         if "kind" not in over:
             raise scn.error(f"{where}.{name}", "missing required key: kind (not a preset, so the table is a "
@@ -232,6 +233,6 @@ def controller_table(name: str, scn, res, tables: dict[str, dict], where: str) -
             raise scn.error(f"{where}.{name}", f"controller {name!r} has no preset and no default for {need!r}: "
                                                f"give a [{where}.{name}] table with its parameters") from None
         return {"kind": name}, f"{entry.description} (its defaults)"
-    raise scn.error("", f"--controllers: unknown controller {name!r}; presets: {', '.join(_PRESETS)}"
+    raise scn.error("", f"--controllers: unknown controller {name!r}; presets: {', '.join(PRESETS.keys_in_order())}"
                         + (f"; [{where}] tables: {', '.join(tables)}" if tables else "")
                         + f"; controller kinds: {', '.join(controllers.controller_kinds())}")

@@ -23,7 +23,9 @@ from typing import Literal
 import numpy as np
 
 from blf_mujoco import kernels, resources
+from blf_mujoco.registry import Registry
 from blf_mujoco.schema import PerJoint, StrictModel
+from blf_mujoco.shipped import SCENARIOS_DIR
 
 
 class RefSample:
@@ -174,7 +176,9 @@ class ReferenceEntry:
     path_fields: tuple[str, ...] = ()
 
 
-_REGISTRY: dict[str, ReferenceEntry] = {}
+#: The reference kinds (blf_mujoco.registry.Registry; entry-point group ``blf_mujoco.references``).
+REFERENCES: Registry[ReferenceEntry] = Registry(
+    "references", "reference", group="blf_mujoco.references", built=("blf_mujoco.reference", "Reference"))
 
 
 def register_reference(kind: str, params: type[StrictModel], description: str, path_fields: tuple[str, ...] = ()):
@@ -182,28 +186,24 @@ def register_reference(kind: str, params: type[StrictModel], description: str, p
     per-joint fields broadcast to length n before the builder sees them)."""
 
     def deco(build):
-        if kind in _REGISTRY:
-            raise ValueError(f"reference {kind!r} registered twice")
-        _REGISTRY[kind] = ReferenceEntry(kind, params, build, description, tuple(path_fields))
+        REFERENCES.add(ReferenceEntry(kind, params, build, description, tuple(path_fields)))
         return build
 
     return deco
 
 
 def reference_kinds() -> list[str]:
-    return sorted(_REGISTRY)
+    return REFERENCES.kinds()
 
 
 def get_reference(kind: str) -> ReferenceEntry:
-    return _REGISTRY[kind]
+    return REFERENCES.get(kind)
 
 
 def build_reference(params: StrictModel, n: int) -> Reference:
     """The reference of a resolved scenario's ``[reference]`` table (a builder that returns no
     Reference is a ConfigValueError on reference.kind)."""
-    from blf_mujoco.plugins import check_built
-
-    return check_built("references", params.kind, get_reference(params.kind).build(params, n), "reference.kind")
+    return REFERENCES.check_built(params.kind, get_reference(params.kind).build(params, n), "reference.kind")
 
 
 class SinusoidRefCfg(StrictModel):
@@ -704,7 +704,7 @@ def load_table(file: str, n: int, key: str = "reference.file") -> tuple[np.ndarr
 
     path = Path(file).expanduser()
     if not path.is_absolute() and not path.is_file():
-        shipped = Path(__file__).resolve().parent / "scenarios" / path
+        shipped = SCENARIOS_DIR / path
         if shipped.is_file():
             path = shipped
     if not path.is_file():

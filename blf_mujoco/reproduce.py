@@ -264,7 +264,7 @@ def write_page(path: Path, lines: list[str]) -> Path:
 # ---------------------------------------------------------------------------------- models page
 def models_page(docs: Path) -> Path:
     """docs/models.md: every registered model, its size, and the inertia plausibility report."""
-    from blf_mujoco import models, robots
+    from blf_mujoco import arms, robots
 
     lines = [
         "# Models",
@@ -275,14 +275,14 @@ def models_page(docs: Path) -> Path:
         "|---|---|---|---|---|",
     ]
     compiled = {}
-    for name in models.model_names():
+    for name in arms.model_names():
         try:
-            models.get_model(name).params()
+            arms.get_model(name).params()
         except ValueError:  # a model that needs parameters (``file``): nothing to show by default
             continue
-        m = models.compile_nominal(models.get_model(name).builder())
+        m = arms.compile_nominal(arms.get_model(name).builder())
         compiled[name] = m
-        lines.append(f"| `{name}` | {m.nv} | {m.nbody - 1} | {m.nmesh} | {models.get_model(name).description} |")
+        lines.append(f"| `{name}` | {m.nv} | {m.nbody - 1} | {m.nmesh} | {arms.get_model(name).description} |")
     lines += [
         "",
         "## Robots from example-robot-data",

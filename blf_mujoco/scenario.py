@@ -29,13 +29,14 @@ from pydantic import Field
 
 from blf_mujoco import (
     cartesian,  # noqa: E402,F401  (registers the cartesian reference kind; mink is imported when used)
+    arms,
     controllers,
-    models,
     resources,
+    shipped,
 )
 from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
 from blf_mujoco.injection import Disturbance, PlantCfg, SensorCfg
-from blf_mujoco.reference import get_reference, reference_kinds
+from blf_mujoco.reference import REFERENCES, get_reference, reference_kinds
 from blf_mujoco.schema import (
     TOO_DEEP,
     AnySizeInt,
@@ -52,7 +53,7 @@ from blf_mujoco.schema import (
 )
 
 #: The shipped scenarios (package data): ``blf-mujoco run NAME`` finds ``NAME.toml`` here.
-SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+SCENARIOS_DIR = shipped.SCENARIOS_DIR
 
 
 def shipped_scenarios() -> list[str]:
@@ -400,37 +401,17 @@ def from_dict(table: dict, source: str) -> Scenario:
                 if getattr(cfg.constraints, key) is None:
                     raise ConfigValueError(f"constraints.{key}", "missing required key (or give "
                                            "constraints.from_model to take it from the model's limits)")
-        from blf_mujoco import plugins  # a "module:factory" kind, or an installed package's entry point
-
-        plugins.ensure("controllers", cfg.controller.get("kind"), "controller.kind")
-        plugins.ensure("models", cfg.model.name, "model.name")
-        plugins.ensure("references", cfg.reference.get("kind"), "reference.kind")
-        approx_raw = cfg.controller.get("approximator")
-        if isinstance(approx_raw, dict):
-            plugins.ensure("approximators", approx_raw.get("kind"), "controller.approximator.kind")
-        kind = cfg.controller.get("kind")
-        if kind not in controllers.controller_kinds():
-            raise ConfigValueError("controller.kind", f"unknown controller {kind!r}; known: "
-                                   f"{', '.join(controllers.controller_kinds())}")
-        ctrl = validate_table(controllers.get_controller(kind).params, cfg.controller, "controller")
-        if cfg.model.name not in models.model_names():
-            raise ConfigValueError("model.name", f"unknown model {cfg.model.name!r}; known: "
-                                   f"{', '.join(models.model_names())}")
-        model_params = validate_table(models.get_model(cfg.model.name).params, cfg.model.params,
-                                      "model.params")
-        ref_kind = cfg.reference.get("kind")
-        if ref_kind not in reference_kinds():
-            raise ConfigValueError("reference.kind", f"unknown reference {ref_kind!r}; known: "
-                                   f"{', '.join(reference_kinds())}")
-        ref = validate_table(get_reference(ref_kind).params, cfg.reference, "reference")
+        # Each kind's table is validated here, once, by its registry (a "module:factory" kind or an
+        # installed package's entry point is made known first: blf_mujoco.plugins.ensure).
+        _, ctrl = controllers.CONTROLLERS.validate(cfg.controller, "controller")
+        model_params = arms.MODELS.lookup(cfg.model.name, "model.name").params
+        model_params = validate_table(model_params, cfg.model.params, "model.params")
+        _, ref = REFERENCES.validate(cfg.reference, "reference")
         approx = getattr(ctrl, "approximator", None)
-        if isinstance(approx, dict):  # a nested registry table: check it now, not at build time
-            from blf_mujoco.approximators import approximator_kinds, get_approximator
+        if isinstance(approx, dict):  # a nested registry table: validated now, and built from that
+            from blf_mujoco.approximators import APPROXIMATORS
 
-            if approx.get("kind") not in approximator_kinds():
-                raise ConfigValueError("controller.approximator.kind", f"unknown approximator "
-                                       f"{approx.get('kind')!r}; known: {', '.join(approximator_kinds())}")
-            validate_table(get_approximator(approx["kind"]).params, approx, "controller.approximator")
+            ctrl = ctrl.model_copy(update={"approximator": APPROXIMATORS.validate(approx, "controller.approximator")[1]})
         steps = cfg.sim.t_end / (cfg.sim.timestep * cfg.sim.control_decimation)
         if steps < 1:
             raise ConfigValueError("sim.t_end", "shorter than one control period")
@@ -487,14 +468,14 @@ class Resolved:
 
     def build_spec(self):
         """A fresh MjSpec of this scenario's model (call once per compiled instance)."""
-        return models.get_model(self.cfg.model.name).builder(self.model_params)
+        return arms.get_model(self.cfg.model.name).builder(self.model_params)
 
 
 def resolve(scn: Scenario) -> Resolved:
     """Bind the scenario to its model (phase 2): n, per-joint broadcasting, initial state in the box."""
     try:
-        probe = models.compile_nominal(models.get_model(scn.cfg.model.name).builder(scn.model_params))
-        joint_names = models.check_arm(probe)
+        probe = arms.compile_nominal(arms.get_model(scn.cfg.model.name).builder(scn.model_params))
+        joint_names = arms.check_arm(probe)
         n = len(joint_names)
         cfg = broadcast_per_joint(scn.cfg, n, "")
         ctrl = broadcast_per_joint(scn.controller, n, "controller")
@@ -508,9 +489,9 @@ def resolve(scn: Scenario) -> Resolved:
         raise scn.error("model.name", f"model does not follow the arm conventions: {exc}") from None
     arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
     if cfg.constraints.from_model is not None:
-        entry = models.get_model(scn.cfg.model.name)
+        entry = arms.get_model(scn.cfg.model.name)
         try:
-            limits = models.model_limits(entry, scn.model_params, probe)
+            limits = arms.model_limits(entry, scn.model_params, probe)
         except Exception as exc:  # noqa: BLE001 - a user's limits function: one line
             raise scn.error("constraints.from_model", f"the model's limits cannot be read: {exc}") from None
         cfg = cfg.model_copy(update={"constraints": _bounds_from_model(scn, cfg.constraints, limits, joint_names)})

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import mujoco
 
-from blf_mujoco.models import register_model
+from blf_mujoco.arms import register_model
 
 HERE = Path(__file__).resolve().parent
 

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import arm_import, models, robots
+from blf_mujoco import arm_import, arms, robots
 
 ERD = arm_import.erd_arms()
 
@@ -115,8 +115,8 @@ def _steps_quietly(model, seconds=1.0):
 
 def test_menagerie_style_mjcf(toy):
     spec, lim, report = arm_import.load_arm(toy, joints=["j1", "j2", "j3"])
-    model = models.compile_plant(spec, np.array([5.0, 4.0, 3.0]))
-    assert models.check_arm(model) == ["j1", "j2", "j3"]
+    model = arms.compile_plant(spec, np.array([5.0, 4.0, 3.0]))
+    assert arms.check_arm(model) == ["j1", "j2", "j3"]
     assert [model.actuator(i).name for i in range(3)] == ["j1_motor", "j2_motor", "j3_motor"]
     np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], [5.0, 4.0, 3.0])
     assert (model.actuator_biastype == mujoco.mjtBias.mjBIAS_NONE).all()
@@ -143,13 +143,13 @@ def test_menagerie_style_mjcf(toy):
     assert "fingers (joint)" in text and "split" in text and "grip_pos" in text and "a1_frc" in text
     assert ".dae" in text  # the cosmetic COLLADA mesh was dropped
     _steps_quietly(model)
-    assert robots.inertia_report(models.compile_nominal(spec.copy()))
+    assert robots.inertia_report(arms.compile_nominal(spec.copy()))
 
 
 def test_default_joints_are_every_hinge_and_slide(toy):
     spec, lim, report = arm_import.load_arm(toy)
-    model = models.compile_plant(spec, np.ones(5))
-    assert models.check_arm(model) == ["j1", "j2", "j3", "finger_left", "finger_right"]
+    model = arms.compile_plant(spec, np.ones(5))
+    assert arms.check_arm(model) == ["j1", "j2", "j3", "finger_left", "finger_right"]
     assert model.neq == 0 and "fingers (joint)" in "\n".join(report)
     np.testing.assert_allclose(lim.q_hi[3:], 0.04)
     _steps_quietly(model)
@@ -158,7 +158,7 @@ def test_default_joints_are_every_hinge_and_slide(toy):
 def test_locked_joints_place_their_bodies_at_the_value(toy):
     spec, _, report = arm_import.load_arm(toy, joints=["j1", "j2"], lock={"j3": 0.5, "finger_left": 0.03})
     model = spec.compile()
-    assert models.check_arm(model) == ["j1", "j2"]
+    assert arms.check_arm(model) == ["j1", "j2"]
     assert "j3=0.5" in "\n".join(report) and "finger_left=0.03" in "\n".join(report)
     ref = mujoco.MjModel.from_xml_path(str(_without_dae(toy)))
     rd, d = mujoco.MjData(ref), mujoco.MjData(model)
@@ -187,7 +187,7 @@ def test_home_defaults_to_zero_clamped(tmp_path):
       <body name="b" pos="0 0 0.3"><joint name="q2" type="slide" axis="0 0 1" range="-0.1 0.1"/>
       <geom type="box" size="0.02 0.02 0.02" mass="0.2"/></body></body></worldbody></mujoco>""")
     spec, lim, report = arm_import.load_arm(path)
-    model = models.compile_plant(spec, np.ones(2))
+    model = arms.compile_plant(spec, np.ones(2))
     np.testing.assert_allclose(model.key("home").qpos, [np.radians(20), 0.0])
     np.testing.assert_allclose(lim.q_hi, [np.radians(60), 0.1])
     assert any("clamped" in r for r in report)
@@ -212,8 +212,8 @@ def test_urdf_with_package_paths_against_its_own_folder(tmp_path):
         <axis xyz="0 1 0"/><limit velocity="4" effort="20"/><dynamics damping="0.1" friction="0.5"/></joint>
     </robot>""")
     spec, lim, report = arm_import.load_arm(pkg / "urdf" / "arm.urdf")
-    model = models.compile_plant(spec, np.array([1.0, 1.0]))
-    assert models.check_arm(model) == ["shoulder", "elbow"]
+    model = arms.compile_plant(spec, np.array([1.0, 1.0]))
+    assert arms.check_arm(model) == ["shoulder", "elbow"]
     assert model.nmesh == 1 and model.ngeom == 4 + 1  # 2 visual + 2 collision STL geoms, the floor
     np.testing.assert_allclose(lim.q_lo, [-2.0, np.nan])
     np.testing.assert_allclose(lim.qd_max, [3.0, 4.0])
@@ -226,8 +226,8 @@ def test_urdf_with_package_paths_against_its_own_folder(tmp_path):
 def test_erd_panda_urdf_with_a_locked_gripper():
     path, chain = ERD["panda"]
     spec, lim, report = arm_import.load_arm(path, chain, lock={"panda_finger_joint1": 0.02})
-    model = models.compile_plant(spec, np.full(7, 10.0))
-    assert models.check_arm(model) == chain
+    model = arms.compile_plant(spec, np.full(7, 10.0))
+    assert arms.check_arm(model) == chain
     assert model.neq == 0 and "panda_finger_joint1=0.02" in "\n".join(report)
     mujoco.mj_kinematics(model, d := mujoco.MjData(model))
     left, hand = d.xpos[model.body("panda_leftfinger").id], d.xpos[model.body("panda_hand").id]
@@ -235,7 +235,7 @@ def test_erd_panda_urdf_with_a_locked_gripper():
     np.testing.assert_allclose(lim.tau_max, [87, 87, 87, 87, 12, 12, 12])
     np.testing.assert_allclose(lim.qd_max[:4], 2.175)
     # the same dynamics as robots.build_spec("panda") (which drops the fingers instead)
-    ref = models.compile_plant(robots.build_spec("panda"), np.full(7, 10.0))
+    ref = arms.compile_plant(robots.build_spec("panda"), np.full(7, 10.0))
     np.testing.assert_allclose(model.body_mass[1:9], ref.body_mass[1:9])
     fingers = model.body("panda_leftfinger").id, model.body("panda_rightfinger").id
     assert model.body_mass.sum() - ref.body_mass.sum() == pytest.approx(model.body_mass[list(fingers)].sum())
@@ -254,8 +254,8 @@ def test_erd_arms_found():
 def test_every_erd_arm_imports(name):
     path, chain = ERD[name]
     spec, lim, report = arm_import.load_arm(path, chain)
-    model = models.compile_plant(spec, np.full(len(chain), 5.0))
-    assert models.check_arm(model) == chain
+    model = arms.compile_plant(spec, np.full(len(chain), 5.0))
+    assert arms.check_arm(model) == chain
     assert model.neq == 0 and model.key("home").id >= 0 and len(lim.tau_max) == len(chain)
     _steps_quietly(model)
     report_i = robots.inertia_report(model)
@@ -319,8 +319,8 @@ def test_same_dynamics_as_robots_build_spec(erd, name):
     (Panda differs on purpose: the importer welds the fingers to the hand, robots.py drops them.)"""
     path, chain = ERD[erd]
     spec, _, _ = arm_import.load_arm(path, chain)
-    a = models.compile_nominal(spec)
-    b = models.compile_nominal(robots.build_spec(name))
+    a = arms.compile_nominal(spec)
+    b = arms.compile_nominal(robots.build_spec(name))
     rng = np.random.default_rng(0)
     da, db = mujoco.MjData(a), mujoco.MjData(b)
     for _ in range(3):
@@ -337,8 +337,8 @@ def test_same_dynamics_as_robots_build_spec(erd, name):
 
 def test_mass_scaling_reaches_geom_derived_inertias(toy):
     spec, _, report = arm_import.load_arm(toy, joints=["j1", "j2", "j3"])
-    m1 = models.compile_nominal(spec.copy(), 1.0)
-    m2 = models.compile_nominal(spec.copy(), 2.0)
+    m1 = arms.compile_nominal(spec.copy(), 1.0)
+    m2 = arms.compile_nominal(spec.copy(), 2.0)
     assert m1.body_mass.sum() == pytest.approx(3.4)
     np.testing.assert_allclose(m2.body_mass, 2 * m1.body_mass)
     np.testing.assert_allclose(m2.body_inertia, 2 * m1.body_inertia)
@@ -347,7 +347,7 @@ def test_mass_scaling_reaches_geom_derived_inertias(toy):
 
 def test_contacts_on_keeps_collisions(toy):
     spec, _, _ = arm_import.load_arm(toy, joints=["j1", "j2", "j3"], contacts=True)
-    model = models.compile_plant(spec, np.ones(3))
+    model = arms.compile_plant(spec, np.ones(3))
     assert not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert model.geom_contype.any() and model.geom("floor").contype == 1
     _steps_quietly(model)
@@ -355,11 +355,11 @@ def test_contacts_on_keeps_collisions(toy):
 
 def test_registry_builders(toy):
     spec = arm_import.build_erd("ur5_robot", armature=0.01)
-    assert models.check_arm(spec.compile()) == ERD["ur5_robot"][1]
+    assert arms.check_arm(spec.compile()) == ERD["ur5_robot"][1]
     np.testing.assert_allclose(spec.compile().dof_armature, 0.01)
     assert arm_import.erd_limits("ur5_robot")["effort"].tolist() == [150, 150, 150, 28, 28, 28]
     p = arm_import.FileArmParams(file=str(toy), joints=["j1", "j2"], lock={"j3": 0.3})
-    assert models.check_arm(arm_import.build_file_arm(p).compile()) == ["j1", "j2"]
+    assert arms.check_arm(arm_import.build_file_arm(p).compile()) == ["j1", "j2"]
     np.testing.assert_allclose(arm_import.file_arm_limits(p)["effort"], [30.0, 20.0])
 
 
@@ -387,15 +387,15 @@ def test_a_number_that_is_not_finite_is_one_line_naming_the_element(toy, old, ne
 
 
 def test_every_registered_model_gets_the_finite_check():
-    model = models.compile_nominal(models.get_model("two_link").builder())
-    models.check_arm(model)
+    model = arms.compile_nominal(arms.get_model("two_link").builder())
+    arms.check_arm(model)
     model.dof_damping[1] = np.nan
     with pytest.raises(ValueError, match=rf"^joint '{model.joint(1).name}': damping is not finite$"):
-        models.check_arm(model)
+        arms.check_arm(model)
     model.dof_damping[1] = 0.0
     model.body_mass[2] = np.inf
     with pytest.raises(ValueError, match=rf"^body '{model.body(2).name}': mass is not finite$"):
-        models.check_arm(model)
+        arms.check_arm(model)
 
 
 def _urdf(tmp_path, j2_limit='lower="-1.5" upper="1.5"', j3_extra="", name="arm.urdf", dynamics=""):
@@ -443,14 +443,14 @@ def test_an_inverted_urdf_limit_names_the_joint(tmp_path):
 def test_a_mimic_joint_is_welded_by_default_and_refused_as_actuated(tmp_path):
     path = _urdf(tmp_path, j3_extra='<mimic joint="j2" multiplier="1" offset="0"/>')
     spec, _, report = arm_import.load_arm(path)
-    assert models.check_arm(spec.compile()) == ["j1", "j2"]
+    assert arms.check_arm(spec.compile()) == ["j1", "j2"]
     text = "\n".join(report)
     assert "removed <mimic> couplings: j3 (mimics j2)" in text and "j3 (hinge)" in text
     err = _one_line_error(r"^arm\.urdf: joint 'j3': mimics 'j2' \(URDF <mimic>\): it cannot be actuated on its own",
                           path, joints=["j1", "j2", "j3"])
     assert "lock it" in err
     spec, _, _ = arm_import.load_arm(path, joints=["j1", "j2"], lock={"j3": 0.2})  # locking it is fine
-    assert models.check_arm(spec.compile()) == ["j1", "j2"]
+    assert arms.check_arm(spec.compile()) == ["j1", "j2"]
 
 
 def test_a_lock_outside_the_joint_range_is_refused(toy):

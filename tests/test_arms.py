@@ -4,14 +4,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import models, robots, runner, scenario
+from blf_mujoco import arms, robots, runner, scenario
 from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.plant import Plant
 
 
 @pytest.mark.parametrize("name,n", [("panda", 7), ("xarm7", 7), ("ur5", 6)])
 def test_robot_models_have_exactly_the_arm(name, n):
-    model = models.compile_plant(models.get_model(name).builder(), np.arange(1.0, n + 1))
+    model = arms.compile_plant(arms.get_model(name).builder(), np.arange(1.0, n + 1))
     assert model.nq == model.nv == model.nu == n
     assert model.neq == 0  # the fingers' mimic equality went with the fingers
     assert [model.joint(i).name for i in range(n)] == list(robots.ROBOTS[name].arm_joints)
@@ -23,21 +23,21 @@ def test_robot_models_have_exactly_the_arm(name, n):
 
 
 def test_inertia_report_flags_the_ur5_wrists():
-    report = robots.inertia_report(models.compile_nominal(models.get_model("ur5").builder()))
+    report = robots.inertia_report(arms.compile_nominal(arms.get_model("ur5").builder()))
     flagged = {r["body"] for r in report if r["issues"]}
     assert {"wrist_1_link", "wrist_2_link", "wrist_3_link"} <= flagged
     assert "upper_arm_link" not in flagged
 
 
 def test_inertia_report_passes_a_uniform_rod():
-    report = robots.inertia_report(models.compile_nominal(models.get_model("two_link").builder()))
+    report = robots.inertia_report(arms.compile_nominal(arms.get_model("two_link").builder()))
     assert report and not any(r["issues"] for r in report)
 
 
 @pytest.mark.parametrize("n", range(1, 8))
 def test_serial_arm_any_n_steps_one_second_without_warning(n):
-    entry = models.get_model("serial_arm")
-    plant = Plant(models.compile_plant(entry.builder(entry.params(n=n)), np.full(n, 5.0)))
+    entry = arms.get_model("serial_arm")
+    plant = Plant(arms.compile_plant(entry.builder(entry.params(n=n)), np.full(n, 5.0)))
     plant.reset(np.full(n, 0.2), np.zeros(n))
     for _ in range(1000):
         plant.step(np.zeros(n))
@@ -45,8 +45,8 @@ def test_serial_arm_any_n_steps_one_second_without_warning(n):
 
 
 def test_robot_armature_parameter():
-    entry = models.get_model("xarm7")
-    m = models.compile_nominal(entry.builder(entry.params(armature=0.02)))
+    entry = arms.get_model("xarm7")
+    m = arms.compile_nominal(entry.builder(entry.params(armature=0.02)))
     np.testing.assert_allclose(m.dof_armature, 0.02)
 
 
@@ -104,7 +104,7 @@ ARM_SCENARIOS = ["panda_sine", "xarm7_sine", "ur5_sine", "serial_arm4_sine", "pa
 
 @pytest.mark.parametrize("name", ARM_SCENARIOS)
 def test_arm_keeps_every_constraint_and_learns(root, name):
-    scn = scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml")
+    scn = scenario.load(root / "scenarios" / f"{name}.toml")
     res, r = runner.run_scenario(scn, None)
     m = r.metrics
     assert m["status"] == "ok", m["stop_reason"]
@@ -132,7 +132,7 @@ ABLATION_STATUS = {"panda_sine": "breakdown", "ur5_sine": "ok", "xarm7_sine": "b
 
 @pytest.mark.parametrize("name,no_nn_status", ABLATION_STATUS.items(), ids=list(ABLATION_STATUS))
 def test_the_nn_beats_the_no_nn_ablation_on_real_arms(root, name, no_nn_status):
-    path = root / "blf_mujoco" / "scenarios" / f"{name}.toml"
+    path = root / "scenarios" / f"{name}.toml"
     res, with_nn = runner.run_scenario(scenario.load(path), None)
     _, no_nn = runner.run_scenario(scenario.load(path, ['controller.approximator={kind="none"}']), None)
     m, m0 = with_nn.metrics, no_nn.metrics

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import controllers, models, runner, scenario
+from blf_mujoco import arms, controllers, runner, scenario
 from blf_mujoco.controllers.base import register_controller
 from blf_mujoco.plant import NominalModel, Plant
 from blf_mujoco.reference import RefSample
@@ -12,12 +12,12 @@ from blf_mujoco.schema import StrictModel
 
 
 def _nominal(name, mass_scale=1.0):
-    return NominalModel(models.compile_nominal(models.get_model(name).builder(), mass_scale))
+    return NominalModel(arms.compile_nominal(arms.get_model(name).builder(), mass_scale))
 
 
 def _plant(name, tau_d=1e3):
     n = _nominal(name).n
-    return Plant(models.compile_plant(models.get_model(name).builder(), np.full(n, tau_d)))
+    return Plant(arms.compile_plant(arms.get_model(name).builder(), np.full(n, tau_d)))
 
 
 def test_nominal_gravity_is_that_of_eq44():
@@ -57,7 +57,7 @@ def test_gravity_leaves_the_factorisation_of_update_alone():
 
 
 def _build(table_ctrl, name="paper_one_link_corrected", root=None, overrides=()):
-    path = root / "blf_mujoco" / "scenarios" / f"{name}.toml"
+    path = root / "scenarios" / f"{name}.toml"
     scn = scenario.load(path, [f"controller={table_ctrl}", *overrides])
     return runner.build(scenario.resolve(scn))
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from blf_mujoco import models
+from blf_mujoco import arms
 from blf_mujoco.approximators.zero import Zero
 from blf_mujoco.controllers.blf import BLFController
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
@@ -14,7 +14,7 @@ GAINS = dict(lambda1=[2.0], lambda2=5.0, lambda3=7.0, k1=[0.5], k2=[0.6], k3=[9.
 
 
 def _controller(dt=0.001, mass_scale=1.0, **kw):
-    nominal = NominalModel(models.compile_nominal(models.get_model("one_link").builder(), mass_scale))
+    nominal = NominalModel(arms.compile_nominal(arms.get_model("one_link").builder(), mass_scale))
     gains = {**GAINS, **kw}
     return BLFController(1, dt, nominal, Zero(1), **gains)
 

@@ -8,7 +8,7 @@ from blf_mujoco import cli, runner, scenario
 
 
 def _run(root, name, overrides=()):
-    scn = scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml", list(overrides))
+    scn = scenario.load(root / "scenarios" / f"{name}.toml", list(overrides))
     return runner.run_scenario(scn, None)
 
 
@@ -53,7 +53,7 @@ def test_same_scenario_and_seed_give_identical_results(root):
 def test_a_breach_ends_the_run_with_its_status_and_keeps_the_logs(root, tmp_path):
     # A setpoint far from q(0) with tight barriers and a torque-starved motor: e2 hits k2.
     out = tmp_path / "run"
-    rc = cli.main(["run", str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"), "--out", str(out), "--quiet",
+    rc = cli.main(["run", str(root / "scenarios" / "paper_one_link.toml"), "--out", str(out), "--quiet",
                    "--set", "constraints.tau_d=2.0", "--set", "sim.t_end=5"])
     m = json.loads((out / "metrics.json").read_text())
     assert rc == 3 and m["status"] == "breakdown" and m["failures"]["breakdown"]

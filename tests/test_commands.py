@@ -11,7 +11,7 @@ import re
 
 import pytest
 
-from blf_mujoco import approximators, cli, controllers, models, reference, reproduce, scenario
+from blf_mujoco import approximators, arms, cli, controllers, presets, reference, reproduce, scenario
 
 PAPER = scenario.SCENARIOS_DIR / "paper_one_link.toml"
 
@@ -42,10 +42,11 @@ def test_list_names_everything_registered_and_shipped(capsys):
     listed = _listed(captured.out)
     shipped = scenario.shipped_scenarios()
     assert listed == {
-        "models": models.model_names(),
+        "models": arms.model_names(),
         "controllers": controllers.controller_kinds(),
         "approximators": approximators.approximator_kinds(),
         "references": reference.reference_kinds(),
+        "presets": presets.PRESETS.kinds(),
         "scenarios": [s for s in shipped if not s.startswith("sweeps/")],
         "sweeps": [s for s in shipped if s.startswith("sweeps/")],
     }
@@ -146,7 +147,7 @@ def test_reproduce_writes_the_models_and_reproduction_pages(tmp_path, capsys):
     text = (docs / "models.md").read_text()
     assert text.startswith("# Models\n")
     table = dict(re.findall(r"^\| `(\w+)` \| (\d+) \|", text, flags=re.M))
-    assert set(table) == set(models.model_names()) - {"file"}  # "file" needs a file: no default to show
+    assert set(table) == set(arms.model_names()) - {"file"}  # "file" needs a file: no default to show
     for name, joints in table.items():
         if name in ("one_link", "two_link", "ur5", "panda", "xarm7"):
             assert int(joints) == {"one_link": 1, "two_link": 2, "ur5": 6, "panda": 7, "xarm7": 7}[name], name

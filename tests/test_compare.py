@@ -21,7 +21,7 @@ def compared(tmp_path_factory):
     from conftest import ROOT
 
     out = tmp_path_factory.mktemp("compare")
-    rc = cli.main(["compare", str(ROOT / "blf_mujoco" / "scenarios" / "paper_one_link_corrected.toml"), "--out", str(out),
+    rc = cli.main(["compare", str(ROOT / "scenarios" / "paper_one_link_corrected.toml"), "--out", str(out),
                    "--controllers", ",".join(ALL), "--set", "sim.t_end=8", "--quiet"])
     assert rc == 0
     with (out / "compare.csv").open() as fh:
@@ -76,7 +76,7 @@ def test_an_entrys_resolved_scenario_reruns_identically(compared):
 
 
 def _with_compare(tmp_path, root, compare_table):
-    table = tomllib.loads((root / "blf_mujoco" / "scenarios" / "paper_one_link.toml").read_text())
+    table = tomllib.loads((root / "scenarios" / "paper_one_link.toml").read_text())
     table["compare"] = compare_table
     p = tmp_path / "s.toml"
     p.write_text(to_toml(table))
@@ -109,13 +109,13 @@ def test_bad_entries_are_one_error_naming_the_key(tmp_path, root, table, names, 
 
 def test_cli_bad_preset_exit_2_nothing_written(tmp_path, root):
     out = tmp_path / "o"
-    rc = cli.main(["compare", str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"), "--controllers", "pd,nope",
+    rc = cli.main(["compare", str(root / "scenarios" / "paper_one_link.toml"), "--controllers", "pd,nope",
                    "--out", str(out)])
     assert rc == 2 and not out.exists()
 
 
 def test_blf_presets_need_a_blf_scenario(tmp_path, root):
-    table = tomllib.loads((root / "blf_mujoco" / "scenarios" / "paper_one_link.toml").read_text())
+    table = tomllib.loads((root / "scenarios" / "paper_one_link.toml").read_text())
     table["controller"] = {"kind": "pd", "kp": 20.0}
     p = tmp_path / "pd.toml"
     p.write_text(to_toml(table))

@@ -19,7 +19,7 @@ def _episode(env, policy):
 
 
 def _runner(root, overrides, name="paper_one_link"):
-    _, result = runner.run_scenario(scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml", overrides), None)
+    _, result = runner.run_scenario(scenario.load(root / "scenarios" / f"{name}.toml", overrides), None)
     return result
 
 
@@ -28,7 +28,7 @@ def _runner(root, overrides, name="paper_one_link"):
     ["sim.t_end=5", "constraints.tau_d=2.0"],  # torque-starved: e2 reaches its barrier at t = 0.075 s
 ])
 def test_paper_controller_as_policy_gives_the_runners_series_and_metrics(root, overrides):
-    env = envs.build_environment(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", overrides)
+    env = envs.build_environment(root / "scenarios" / "paper_one_link.toml", overrides)
     assert isinstance(env, control.Environment)
     ts, steps = _episode(env, envs.ControllerPolicy(env))
     r_env, r_run = env.task.result(), _runner(root, overrides)
@@ -45,7 +45,7 @@ def test_injections_are_replayed_in_every_episode_as_in_the_runner(root):
     overrides = ["sim.t_end=2.5", "plant.payload.t_on=0.5",  # picked up; dropped (t = 20 s) after the end
                  'disturbances=[{kind="white", amplitude=0.2, bandwidth=20.0}, {kind="step", '
                  'amplitude=0.5, t_on=0.2}, {kind="impulse", amplitude=3.0, t_on=1.0, duration=0.05}]']
-    env = envs.build_environment(root / "blf_mujoco" / "scenarios" / "paper_one_link_stress.toml", overrides)
+    env = envs.build_environment(root / "scenarios" / "paper_one_link_stress.toml", overrides)
     policy = envs.ControllerPolicy(env)
     ts = env.reset()
     assert not np.array_equal(ts.observation["q"], env.task.setup.q0)  # measured: noisy, quantised
@@ -58,7 +58,7 @@ def test_injections_are_replayed_in_every_episode_as_in_the_runner(root):
 
 
 def test_observations_actions_and_a_plain_agent(root):
-    env = envs.build_environment(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", ["sim.t_end=0.3", "metrics.settle_time=0.1"])
+    env = envs.build_environment(root / "scenarios" / "paper_one_link.toml", ["sim.t_end=0.3", "metrics.settle_time=0.1"])
     spec = env.action_spec()
     np.testing.assert_array_equal(spec.maximum, [10.0])
     np.testing.assert_array_equal(spec.minimum, [-10.0])
@@ -87,7 +87,7 @@ def test_each_episode_gets_a_fresh_controller_and_the_viewer_runtime_drives_it(r
     from dm_control.viewer import runtime
 
     overrides = ["sim.t_end=0.4", "metrics.settle_time=0.1"]
-    env = envs.build_environment(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", overrides)
+    env = envs.build_environment(root / "scenarios" / "paper_one_link.toml", overrides)
     policy = envs.ControllerPolicy(env)
     _episode(env, policy)
     first = env.task.result()
@@ -106,4 +106,4 @@ def test_each_episode_gets_a_fresh_controller_and_the_viewer_runtime_drives_it(r
 
 def test_invalid_scenarios_raise_the_runners_errors(root):
     with pytest.raises(ScenarioError, match="initial"):
-        envs.build_environment(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", ["initial.q=0.9"])
+        envs.build_environment(root / "scenarios" / "paper_one_link.toml", ["initial.q=0.9"])

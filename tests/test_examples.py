@@ -40,7 +40,7 @@ def test_a_controller_from_a_file_runs_and_compares(tmp_path, capsys):
 
 def _sweep_file(tmp_path: Path) -> Path:
     p = tmp_path / "sweep.toml"
-    p.write_text(f'[sweep]\nname = "sat"\nbase = "{(EXAMPLES.parent / "blf_mujoco" / "scenarios" / "paper_one_link.toml")}"\n'
+    p.write_text(f'[sweep]\nname = "sat"\nbase = "{(EXAMPLES.parent / "scenarios" / "paper_one_link.toml")}"\n'
                  f'set = ["sim.t_end=0.5", "metrics.settle_time=0.2", \'controller={{kind="sat_pd", kp=30.0, kd=10.0}}\']\n'
                  f'[sweep.grid]\n"controller.kp" = [30.0, 50.0]\n')
     return p

@@ -9,7 +9,7 @@ from blf_mujoco import cli, feasibility, scenario
 
 
 def _check(root, name="paper_one_link", overrides=(), **kw):
-    return feasibility.check(scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml", list(overrides)), **kw)
+    return feasibility.check(scenario.load(root / "scenarios" / f"{name}.toml", list(overrides)), **kw)
 
 
 def _cond(reading, constraint, joint=0):
@@ -104,7 +104,7 @@ def test_two_link_and_non_blf(root):
 
 
 def test_run_prints_the_verdict_first_unless_quiet(root, tmp_path, capsys):
-    args = ["run", str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"), "--out", str(tmp_path / "r"),
+    args = ["run", str(root / "scenarios" / "paper_one_link.toml"), "--out", str(tmp_path / "r"),
             "--set", "sim.t_end=0.5", "--set", "metrics.settle_time=0.2"]
     assert cli.main(args) == 0
     first = capsys.readouterr().out.splitlines()[0]
@@ -117,7 +117,7 @@ def test_check_command_writes_json(root, tmp_path, capsys):
     import json
 
     p = tmp_path / "c.json"
-    assert cli.main(["check", str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"), "--samples", "300",
+    assert cli.main(["check", str(root / "scenarios" / "paper_one_link.toml"), "--samples", "300",
                      "--json", str(p)]) == 0
     out = capsys.readouterr().out
     assert "(a) As written" in out and "(b) Over the sub-level set" in out and "Verdict:" in out
@@ -130,7 +130,7 @@ def test_samples_are_bounded_by_a_limit_and_by_the_memory_they_take(root, monkey
     from blf_mujoco import resources
     from blf_mujoco.errors import ScenarioError
 
-    path = str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml")
+    path = str(root / "scenarios" / "paper_one_link.toml")
     assert cli.main(["check", path, "--samples", str(feasibility.MAX_SAMPLES + 1)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{path}: --samples: at most {feasibility.MAX_SAMPLES}" in err

@@ -139,7 +139,7 @@ def test_seeds_replay_episodes_and_match_the_runner_with_that_seed():
 
 
 def test_scenario_arguments_and_errors(root):
-    path = root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"
+    path = root / "scenarios" / "paper_one_link.toml"
     scn = scenario.load(path)
     for arg in (path, str(path), "paper_one_link", scn):
         env = gym_env.ScenarioEnv(arg, overrides=["sim.t_end=0.3", "metrics.settle_time=0.1", "constraints.tau_d=3"])

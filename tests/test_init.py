@@ -2,10 +2,10 @@
 
 import pytest
 
-from blf_mujoco import cli, models, runner, scenario
+from blf_mujoco import arms, cli, runner, scenario
 
 #: Every registered arm that needs no parameters (``file`` needs a file).
-ARMS = [m for m in models.model_names() if models.get_model(m).build.__module__.startswith("blf_mujoco") and m != "file"]
+ARMS = [m for m in arms.model_names() if arms.get_model(m).build.__module__.startswith("blf_mujoco") and m != "file"]
 #: Starter scenarios that do not hold yet (the closing note of the issue says why).
 KNOWN = {
 }

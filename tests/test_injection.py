@@ -9,12 +9,12 @@ from blf_mujoco.injection import ImpulseDist, PeriodicDist, StepDist, WhiteDist,
 
 
 def _setup(root, overrides, name="paper_one_link_corrected"):
-    scn = scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml", ["metrics.settle_time=0.2"] + list(overrides))
+    scn = scenario.load(root / "scenarios" / f"{name}.toml", ["metrics.settle_time=0.2"] + list(overrides))
     return runner.build(scenario.resolve(scn))
 
 
 def _run(root, overrides, name="paper_one_link_corrected"):
-    scn = scenario.load(root / "blf_mujoco" / "scenarios" / f"{name}.toml", ["metrics.settle_time=0.2"] + list(overrides))
+    scn = scenario.load(root / "scenarios" / f"{name}.toml", ["metrics.settle_time=0.2"] + list(overrides))
     return runner.run_scenario(scn, None)[1]
 
 

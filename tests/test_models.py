@@ -4,13 +4,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import models
+from blf_mujoco import arms
 from blf_mujoco.plant import NominalModel, Plant
 
 
 def test_one_link_dynamics_match_eq44():
     m, l, g, d = 1.0, 1.0, 9.8, 1.0
-    model = models.compile_plant(models.get_model("one_link").builder(), np.array([1e3]))
+    model = arms.compile_plant(arms.get_model("one_link").builder(), np.array([1e3]))
     data = mujoco.MjData(model)
     rng = np.random.default_rng(0)
     for _ in range(200):
@@ -22,7 +22,7 @@ def test_one_link_dynamics_match_eq44():
 
 
 def test_true_f_is_minus_Minv_bias_with_the_sign_of_44():
-    plant = Plant(models.compile_plant(models.get_model("one_link").builder(), np.array([10.0])))
+    plant = Plant(arms.compile_plant(arms.get_model("one_link").builder(), np.array([10.0])))
     f = np.zeros(1)
     for q, qd in [(0.0, 0.0), (0.3, 0.4), (-0.9, -1.0)]:
         plant.reset(np.array([q]), np.array([qd]))
@@ -32,7 +32,7 @@ def test_true_f_is_minus_Minv_bias_with_the_sign_of_44():
 
 
 def test_ctrlrange_is_tau_d_and_clamps():
-    plant = Plant(models.compile_plant(models.get_model("one_link").builder(), np.array([3.5])))
+    plant = Plant(arms.compile_plant(arms.get_model("one_link").builder(), np.array([3.5])))
     np.testing.assert_allclose(plant.model.actuator_ctrlrange, [[-3.5, 3.5]])
     plant.reset(np.zeros(1), np.zeros(1))
     plant.step(np.array([100.0]))
@@ -40,18 +40,18 @@ def test_ctrlrange_is_tau_d_and_clamps():
 
 
 def test_nominal_model_mass_scale_scales_M():
-    entry = models.get_model("one_link")
-    nom = NominalModel(models.compile_nominal(entry.builder(), mass_scale=1.3))
+    entry = arms.get_model("one_link")
+    nom = NominalModel(arms.compile_nominal(entry.builder(), mass_scale=1.3))
     np.testing.assert_allclose(nom.update(np.array([0.4])), [[1.3]], rtol=1e-12)
     out = np.zeros(1)
     np.testing.assert_allclose(nom.solve(np.array([2.6]), out), [2.0], rtol=1e-12)
 
 
-@pytest.mark.parametrize("name", [m for m in models.model_names() if m != "file"])  # "file" needs a file
+@pytest.mark.parametrize("name", [m for m in arms.model_names() if m != "file"])  # "file" needs a file
 def test_every_model_steps_one_second_without_warning(name):
-    spec = models.get_model(name).builder()
-    probe = models.compile_nominal(models.get_model(name).builder())
-    model = models.compile_plant(spec, np.full(probe.nu, 10.0))
+    spec = arms.get_model(name).builder()
+    probe = arms.compile_nominal(arms.get_model(name).builder())
+    model = arms.compile_plant(spec, np.full(probe.nu, 10.0))
     plant = Plant(model)
     plant.reset(np.zeros(plant.n), np.zeros(plant.n))
     steps = int(round(1.0 / model.opt.timestep))

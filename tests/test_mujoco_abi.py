@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 from numba import types
 
-from blf_mujoco import kernels, models
+from blf_mujoco import arms, kernels
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ("panda", "one_link")
@@ -147,7 +147,7 @@ def _mujoco_requirement() -> str:
 
 
 def _compile(name: str) -> mujoco.MjModel:
-    return models.get_model(name).builder().compile()
+    return arms.get_model(name).builder().compile()
 
 
 def _random_state(m: mujoco.MjModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

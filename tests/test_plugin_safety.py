@@ -24,6 +24,7 @@ import pytest
 from plugin_faults import controller_plugin, set_controller
 
 from blf_mujoco import cli, plugins
+from blf_mujoco.registry import registries
 
 SHORT = ["--set", "sim.t_end=0.05", "--set", "metrics.settle_time=0.01"]
 
@@ -36,12 +37,12 @@ def _own_plugin_state(monkeypatch):
     for name in ("_LOADED", "_LOADED_MODULES", "_ALLOWED"):
         if hasattr(plugins, name):
             monkeypatch.setattr(plugins, name, type(getattr(plugins, name))(getattr(plugins, name)))
-    tables = {name: plugins._table(name) for name in plugins.REGISTRIES}
-    before = {name: set(table) for name, table in tables.items()}
+    regs = registries()
+    before = {name: set(reg.kinds()) for name, reg in regs.items()}
     yield
-    for name, table in tables.items():
-        for kind in set(table) - before[name]:
-            del table[kind]
+    for name, reg in regs.items():
+        for kind in set(reg.kinds()) - before[name]:
+            reg.remove(kind)
 
 
 def _cli(capsys, *argv: str) -> tuple[int, str, str]:
@@ -251,7 +252,7 @@ _OTHER_PLUGIN = '''\
 from typing import Literal
 
 from blf_mujoco.approximators import register_approximator
-from blf_mujoco.models import register_model
+from blf_mujoco.arms import register_model
 from blf_mujoco.reference import register_reference
 from blf_mujoco.schema import StrictModel
 

@@ -53,7 +53,7 @@ def test_projection_bounds_every_weight_and_the_output():
 
 def test_registered_with_grid_and_explicit_layouts(root):
     assert "rbf" in approximator_kinds()
-    path = root / "blf_mujoco" / "scenarios" / "two_link_sine.toml"
+    path = root / "scenarios" / "two_link_sine.toml"
     setup = runner.build(scenario.resolve(scenario.load(path, ['controller.approximator={kind="rbf",grid_points=3}'])))
     net = setup.controller.approximator
     assert net.n_neurons == 81 and net.width == pytest.approx(1.0)  # spacing of a 3-point grid on [-1, 1]
@@ -62,13 +62,13 @@ def test_registered_with_grid_and_explicit_layouts(root):
                        ('{kind="rbf",layout="explicit",width=1.0,centers=[[0.0,0.0,0.0]]}',
                         "controller.approximator.centers")):
         with pytest.raises(ScenarioError) as exc:
-            runner.build(scenario.resolve(scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml",
+            runner.build(scenario.resolve(scenario.load(root / "scenarios" / "paper_one_link.toml",
                                                         [f"controller.approximator={table}"])))
         assert exc.value.key == key
 
 
 def test_blf_with_rbf_learns_f_in_closed_loop(root):
-    scn = scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link_corrected.toml",
+    scn = scenario.load(root / "scenarios" / "paper_one_link_corrected.toml",
                         ["sim.t_end=10", 'controller.approximator={kind="rbf",grid_points=3,gamma=100.0,c_w=10.0}'])
     _, r = runner.run_scenario(scn, None)
     s = r.series

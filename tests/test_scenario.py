@@ -14,7 +14,7 @@ from blf_mujoco.scenario import to_toml
 
 @pytest.fixture
 def paper(root):
-    return root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"
+    return root / "scenarios" / "paper_one_link.toml"
 
 
 def _variant(tmp_path, paper, edit):
@@ -134,7 +134,7 @@ def test_non_finite_huge_and_unused_values_are_errors(paper, override, key):
 
 
 def test_tracking_metrics_use_the_true_state_not_the_measured_one(root):
-    scn = scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link_corrected.toml",
+    scn = scenario.load(root / "scenarios" / "paper_one_link_corrected.toml",
                         ["sim.t_end=6", "sensor.q_noise=0.01", "metrics.settle_time=3"])
     res, r = runner.run_scenario(scn, None)
     s, m = r.series, r.metrics

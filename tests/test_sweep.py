@@ -11,7 +11,7 @@ from blf_mujoco.errors import ScenarioError
 
 def _write(tmp_path, root, body, name="s.toml"):
     p = tmp_path / name
-    p.write_text(f'[sweep]\nname = "t"\nbase = "{root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"}"\n' + body)
+    p.write_text(f'[sweep]\nname = "t"\nbase = "{root / "scenarios" / "paper_one_link.toml"}"\n' + body)
     return p
 
 

@@ -29,7 +29,7 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Li
 
 def _write(tmp_path, root, body, name="s.toml"):
     p = tmp_path / name
-    base = root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"
+    base = root / "scenarios" / "paper_one_link.toml"
     p.write_text(f'[sweep]\nname = "t"\nbase = "{base}"\n' + body)
     return p
 

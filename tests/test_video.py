@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import cli, models, runner, scenario, video
+from blf_mujoco import arms, cli, runner, scenario, video
 from blf_mujoco.errors import ConfigValueError, ScenarioError
 
 BLUE = np.array([0.2, 0.45, 0.8]) * 255  # link1_visual of one_link.xml / two_link.xml
@@ -33,7 +33,7 @@ def _greenish(img: np.ndarray) -> int:
 
 
 def _compiled(name: str) -> mujoco.MjModel:
-    return models.compile_nominal(models.get_model(name).builder())
+    return arms.compile_nominal(arms.get_model(name).builder())
 
 
 def _renderer(model, **kw) -> video.FrameRenderer:
@@ -66,7 +66,7 @@ def test_frames_render_headless_and_show_arm_ghost_and_panel(backend):
 
 
 def test_a_model_without_a_side_camera_gets_a_framed_free_camera(backend):
-    spec = models.get_model("two_link").builder()
+    spec = arms.get_model("two_link").builder()
     spec.delete(spec.camera("side"))
     model = spec.compile()
     assert isinstance(video.pick_camera(model, "auto"), mujoco.MjvCamera)
@@ -103,7 +103,7 @@ def test_cli_video_writes_an_mp4_that_decodes_and_leaves_the_run_unchanged(backe
 
     path = tmp_path / "clip.mp4"
     args = ["--set", "sim.t_end=0.5", "--set", "metrics.settle_time=0.1"]
-    scn = str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml")
+    scn = str(root / "scenarios" / "paper_one_link.toml")
     rc = cli.main(["run", scn, "--out", str(tmp_path / "run"), "--quiet", "--video", str(path),
                    "--fps", "10", "--size", "320x240"] + args)
     assert rc == 0 and path.stat().st_size > 0
@@ -131,7 +131,7 @@ def test_cli_video_writes_an_mp4_that_decodes_and_leaves_the_run_unchanged(backe
 def test_bad_video_options_are_one_line_and_write_nothing(root, tmp_path, capsys, flags, key):
     out = tmp_path / "run"
     flags = [f if not f.startswith("clip.") else str(tmp_path / f) for f in flags]
-    rc = cli.main(["run", str(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml"), "--out", str(out), "--quiet"] + flags)
+    rc = cli.main(["run", str(root / "scenarios" / "paper_one_link.toml"), "--out", str(out), "--quiet"] + flags)
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and f": {key}: " in err, err
     assert not out.exists() and not any(tmp_path.glob("clip.*"))
@@ -146,7 +146,7 @@ def test_no_backend_is_a_one_line_error_before_the_run(root, tmp_path, monkeypat
         raise ImportError("libOSMesa.so.8: cannot open shared object file")
 
     monkeypatch.setattr(video, "_context_class", no_osmesa)
-    res = scenario.resolve(scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", ["video.enabled=true"]))
+    res = scenario.resolve(scenario.load(root / "scenarios" / "paper_one_link.toml", ["video.enabled=true"]))
     setup = runner.build(res)
     with pytest.raises(ScenarioError) as err:
         video.recorder_for(setup, tmp_path / "run")

@@ -4,15 +4,19 @@ from blf_mujoco.approximators import lwnn, rbf, zero  # noqa: F401  (register th
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.approximators.registry import (
+    APPROXIMATORS,
     ApproximatorContext,
+    ApproximatorTable,
     approximator_kinds,
     get_approximator,
     register_approximator,
 )
 
 __all__ = [
+    "APPROXIMATORS",
     "Approximator",
     "ApproximatorContext",
+    "ApproximatorTable",
     "LocallyWeightedNN",
     "approximator_kinds",
     "get_approximator",

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Annotated, Any
+
+from pydantic import PlainSerializer
 
 import numpy as np
 
 from blf_mujoco.approximators.base import Approximator
+from blf_mujoco.registry import Registry
 from blf_mujoco.schema import StrictModel
 
 
@@ -22,6 +26,17 @@ class ApproximatorContext:
     dt: float  # s, the control period
 
 
+#: A controller's ``[controller.approximator]`` field: the table as given (validated by
+#: :data:`APPROXIMATORS` when the scenario is loaded, and then held as its parameter model). It is
+#: written out as the table that was given (the keys set, not the defaults), so that a resolved
+#: scenario.toml reads back to the same approximator.
+def _as_table(value: dict[str, Any] | StrictModel) -> dict[str, Any]:
+    return value if isinstance(value, dict) else value.model_dump(mode="python", exclude_unset=True)
+
+
+ApproximatorTable = Annotated[dict[str, Any] | StrictModel, PlainSerializer(_as_table, return_type=dict)]
+
+
 @dataclass(frozen=True)
 class ApproximatorEntry:
     kind: str
@@ -30,22 +45,25 @@ class ApproximatorEntry:
     description: str
 
 
-_REGISTRY: dict[str, ApproximatorEntry] = {}
+#: The approximators (blf_mujoco.registry.Registry; entry-point group ``blf_mujoco.approximators``).
+APPROXIMATORS: Registry[ApproximatorEntry] = Registry(
+    "approximators", "approximator", group="blf_mujoco.approximators",
+    built=("blf_mujoco.approximators.base", "Approximator"))
 
 
 def register_approximator(kind: str, params: type[StrictModel], description: str):
+    """Decorator: register ``build(params, ctx) -> Approximator`` under ``kind``."""
+
     def deco(build):
-        if kind in _REGISTRY:
-            raise ValueError(f"approximator {kind!r} registered twice")
-        _REGISTRY[kind] = ApproximatorEntry(kind, params, build, description)
+        APPROXIMATORS.add(ApproximatorEntry(kind, params, build, description))
         return build
 
     return deco
 
 
 def approximator_kinds() -> list[str]:
-    return sorted(_REGISTRY)
+    return APPROXIMATORS.kinds()
 
 
 def get_approximator(kind: str) -> ApproximatorEntry:
-    return _REGISTRY[kind]
+    return APPROXIMATORS.get(kind)

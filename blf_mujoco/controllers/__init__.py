@@ -2,6 +2,7 @@
 
 from blf_mujoco.controllers import blf, cbf_qp, ctc, pd  # noqa: F401  (register the kinds)
 from blf_mujoco.controllers.base import (
+    CONTROLLERS,
     Controller,
     ControllerContext,
     controller_kinds,
@@ -9,4 +10,4 @@ from blf_mujoco.controllers.base import (
     register_controller,
 )
 
-__all__ = ["Controller", "ControllerContext", "controller_kinds", "get_controller", "register_controller"]
+__all__ = ["CONTROLLERS", "Controller", "ControllerContext", "controller_kinds", "get_controller", "register_controller"]

@@ -24,6 +24,7 @@ import numpy as np
 
 from blf_mujoco.plant import NominalModel
 from blf_mujoco.reference import Reference, RefSample
+from blf_mujoco.registry import Registry
 from blf_mujoco.schema import StrictModel
 
 
@@ -124,7 +125,15 @@ class ControllerEntry:
     oracle: bool = False  # gets ControllerContext.oracle (the plant's exact model)
 
 
-_REGISTRY: dict[str, ControllerEntry] = {}
+def _check_oracle(entry: ControllerEntry) -> None:
+    if entry.oracle and "oracle" not in entry.description.lower():
+        raise ValueError(f"controller {entry.kind!r} uses the plant's model: its description must say 'oracle'")
+
+
+#: The controllers (blf_mujoco.registry.Registry; entry-point group ``blf_mujoco.controllers``).
+CONTROLLERS: Registry[ControllerEntry] = Registry(
+    "controllers", "controller", group="blf_mujoco.controllers",
+    built=("blf_mujoco.controllers.base", "Controller"), check=_check_oracle)
 
 
 def register_controller(kind: str, params: type[StrictModel], description: str, oracle: bool = False):
@@ -135,19 +144,15 @@ def register_controller(kind: str, params: type[StrictModel], description: str, 
     """
 
     def deco(build):
-        if kind in _REGISTRY:
-            raise ValueError(f"controller {kind!r} registered twice")
-        if oracle and "oracle" not in description.lower():
-            raise ValueError(f"controller {kind!r} uses the plant's model: its description must say 'oracle'")
-        _REGISTRY[kind] = ControllerEntry(kind, params, build, description, oracle)
+        CONTROLLERS.add(ControllerEntry(kind, params, build, description, oracle))
         return build
 
     return deco
 
 
 def controller_kinds() -> list[str]:
-    return sorted(_REGISTRY)
+    return CONTROLLERS.kinds()
 
 
 def get_controller(kind: str) -> ControllerEntry:
-    return _REGISTRY[kind]
+    return CONTROLLERS.get(kind)

@@ -39,13 +39,13 @@ implies; ``"tau_zero"`` gives tau(0) = 0, e3(0) = -tau_r(0), as the theorem assu
 from __future__ import annotations
 
 import time
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
 from blf_mujoco import kernels
-from blf_mujoco.approximators import ApproximatorContext, approximator_kinds, get_approximator
+from blf_mujoco.approximators import APPROXIMATORS, ApproximatorContext, ApproximatorTable
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.reference import RefSample
@@ -216,7 +216,7 @@ class BLFParams(StrictModel):
     #: not in the paper: where a barrier is reached and the run goes on (sim.on_breakdown =
     #: "continue"), the barrier terms are evaluated at this fraction of their barrier (docs/errata.md#e8)
     breakdown_hold: float = Field(default=0.99, gt=0, lt=1)
-    approximator: dict[str, Any] = Field(default_factory=lambda: {"kind": "none"})
+    approximator: ApproximatorTable = Field(default_factory=lambda: {"kind": "none"})
 
 
 @register_controller("blf", BLFParams, "BLF backstepping of eqs. (6)-(19) with an approximator for f")
@@ -227,18 +227,10 @@ def build_blf(p: BLFParams, ctx: ControllerContext) -> BLFController:
                          breakdown_hold=p.breakdown_hold, on_breakdown=ctx.on_breakdown)
 
 
-def build_approximator(table: dict[str, Any], ctx: ControllerContext):
-    """Validate ``[controller.approximator]`` against its kind's parameter model and build it."""
-    from blf_mujoco import plugins
-    from blf_mujoco.schema import validate_table
-
-    kind = table.get("kind")
-    plugins.ensure("approximators", kind, "controller.approximator.kind")
-    if kind not in approximator_kinds():
-        raise ConfigValueError("controller.approximator.kind",
-                               f"unknown approximator {kind!r}; known: {', '.join(approximator_kinds())}")
-    entry = get_approximator(kind)
-    params = validate_table(entry.params, table, "controller.approximator")
+def build_approximator(table: ApproximatorTable, ctx: ControllerContext):
+    """Build ``[controller.approximator]``: validated when the scenario was loaded (a table given
+    here as a dict, by a script, is validated now by the same registry)."""
+    entry, params = APPROXIMATORS.validate(table, "controller.approximator")
     actx = ApproximatorContext(
         n=ctx.n,
         x_offset=np.concatenate([ctx.q_center, np.zeros(ctx.n)]),
@@ -246,4 +238,4 @@ def build_approximator(table: dict[str, Any], ctx: ControllerContext):
         rng=ctx.rng,
         dt=ctx.dt,
     )
-    return plugins.check_built("approximators", kind, entry.build(params, actx), "controller.approximator.kind")
+    return APPROXIMATORS.check_built(entry.kind, entry.build(params, actx), "controller.approximator.kind")

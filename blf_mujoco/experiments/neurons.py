@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from blf_mujoco import models, outputs, plots, runner, scenario  # noqa: E402
+from blf_mujoco import arms, outputs, plots, runner, scenario  # noqa: E402
 from blf_mujoco.approximators.layouts import grid_centers  # noqa: E402
 from blf_mujoco.plant import NominalModel  # noqa: E402
 from blf_mujoco.scenario import SCENARIOS_DIR  # noqa: E402
@@ -108,7 +108,7 @@ def _load(name: str):
 
 def sample_f(res, S: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """(x, f): S uniform samples of D in normalised units and the plant's true f there (rad/s^2)."""
-    exact = NominalModel(models.compile_plant(res.build_spec(), res.tau_d, res.cfg.sim.timestep,
+    exact = NominalModel(arms.compile_plant(res.build_spec(), res.tau_d, res.cfg.sim.timestep,
                                               res.cfg.sim.integrator))
     n = res.n
     x = rng.uniform(-1.0, 1.0, size=(S, 2 * n))

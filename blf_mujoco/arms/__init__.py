@@ -16,15 +16,16 @@ import contextlib
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
 from pydantic import Field
 
+from blf_mujoco import shipped
+from blf_mujoco.registry import Registry
 from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, StrictModel
 
-MODELS_DIR = Path(__file__).resolve().parent / "models"
+MODELS_DIR = shipped.MODELS_DIR
 
 # ---------------------------------------------------------------------------- MuJoCo's warnings
 #: MuJoCo's warnings (a bad XML value, a diverging state, ...) go to this logger, which has no
@@ -93,13 +94,12 @@ class ModelEntry:
     def builder(self, params: StrictModel | None = None) -> mujoco.MjSpec:
         """A fresh MjSpec (default parameters when ``params`` is None); a builder that returns
         anything else is a ConfigValueError on model.name."""
-        from blf_mujoco.plugins import check_built
-
-        return check_built("models", self.name, self.build(params if params is not None else self.params()),
-                           "model.name")
+        return MODELS.check_built(self.name, self.build(params if params is not None else self.params()), "model.name")
 
 
-_REGISTRY: dict[str, ModelEntry] = {}
+#: The models (blf_mujoco.registry.Registry; entry-point group ``blf_mujoco.models``).
+MODELS: Registry[ModelEntry] = Registry("models", "model", key_field="name", group="blf_mujoco.models",
+                                        built=("mujoco", "MjSpec"))
 
 
 def register_model(name: str, description: str, params: type[StrictModel] = NoParams, limits=None):
@@ -107,23 +107,18 @@ def register_model(name: str, description: str, params: type[StrictModel] = NoPa
     :class:`ModelEntry`)."""
 
     def deco(build: Callable[[StrictModel], mujoco.MjSpec]):
-        if name in _REGISTRY:
-            raise ValueError(f"model {name!r} registered twice")
-        _REGISTRY[name] = ModelEntry(name, build, params, description, limits)
+        MODELS.add(ModelEntry(name, build, params, description, limits))
         return build
 
     return deco
 
 
 def model_names() -> list[str]:
-    return sorted(_REGISTRY)
+    return MODELS.kinds()
 
 
 def get_model(name: str) -> ModelEntry:
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise KeyError(f"unknown model {name!r}; known: {', '.join(model_names())}") from None
+    return MODELS.get(name)
 
 
 def _from_file(filename: str) -> Callable[[StrictModel], mujoco.MjSpec]:
