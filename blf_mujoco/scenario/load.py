@@ -1,0 +1,152 @@
+"""Phase 1: a scenario file (or a shipped one by name) read, overridden and validated against the
+schema and the kind's own parameter models (controller, model, reference, approximator)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from blf_mujoco import (
+    cartesian,  # noqa: F401  (registers the cartesian reference kind; mink is imported when used)
+    controllers,
+    models,
+)
+from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
+from blf_mujoco.reference import get_reference, reference_kinds
+from blf_mujoco.scenario.config import MAX_STEPS, Scenario, ScenarioCfg
+from blf_mujoco.scenario.overrides import _show, apply_overrides, parse_override
+from blf_mujoco.scenario.toml_io import read_toml
+from blf_mujoco.schema import validate_table
+
+#: The shipped scenarios (package data): ``blf-mujoco run NAME`` finds ``NAME.toml`` here.
+SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the shipped scenarios (``sweeps/NAME`` for the shipped sweep files)."""
+    names = [p.stem for p in SCENARIOS_DIR.glob("*.toml")]
+    names += [f"sweeps/{p.stem}" for p in SCENARIOS_DIR.glob("sweeps/*.toml")]
+    return sorted(names)
+
+
+def locate(name_or_path: str | Path) -> Path:
+    """A scenario argument as a file: an existing path as given, else a shipped scenario by name
+    (``paper_one_link`` or ``paper_one_link.toml``). A missing one is returned unchanged, so that
+    reading it reports the path the user gave."""
+    path = Path(name_or_path)
+    if path.exists():
+        return path
+    text = str(name_or_path)
+    bare = text.removeprefix("sweeps/")
+    if bare and "/" not in bare and "\\" not in bare and bare not in (".", ".."):
+        shipped = SCENARIOS_DIR / (text if text.endswith(".toml") else f"{text}.toml")
+        if shipped.is_file():
+            return shipped
+    return path
+
+
+def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Read, override and validate a scenario file, or a shipped scenario by name (phase 1)."""
+    path = locate(path)
+    source = printable(str(path))  # written into outputs (``# resolved from ...``): one clean line
+    table = read_toml(path, source)
+    _resolve_paths(table, Path(path).resolve().parent)
+    scn = load_table(table, overrides, source)
+    scn.path = Path(path)
+    return scn
+
+
+def _resolve_paths(table: dict, folder: Path) -> None:
+    """Files a reference kind names (its ``path_fields``), given relative to the scenario file,
+    become absolute (so a resolved copy of the scenario reruns from anywhere)."""
+    model = table.get("model")
+    if isinstance(model, dict) and isinstance(model.get("params"), dict):  # an arm from a file
+        value = model["params"].get("file")
+        if isinstance(value, str) and value and not Path(value).is_absolute() and (folder / value).exists():
+            model["params"]["file"] = str((folder / value).resolve())
+    ref = table.get("reference")
+    if not isinstance(ref, dict) or ref.get("kind") not in reference_kinds():
+        return
+    for key in get_reference(ref["kind"]).path_fields:
+        value = ref.get(key)
+        if isinstance(value, str) and value and not Path(value).is_absolute() and (folder / value).exists():
+            ref[key] = str((folder / value).resolve())
+
+
+def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenario:
+    """Apply ``--set`` style overrides to a scenario's tables (a copy) and validate them; ``source``
+    names them in errors (a file path, or e.g. ``<dict>``)."""
+    import copy
+
+    table = copy.deepcopy(table)
+    parsed = []
+    with_set = f"{source} (with --set {' '.join(_show(o) for o in overrides)})" if overrides else source
+    for o in overrides or []:
+        try:
+            parsed.append(parse_override(o))
+        except ConfigValueError as exc:
+            raise ScenarioError(with_set, exc.key, exc.message) from None
+        except ValueError as exc:
+            raise ScenarioError(source, "", str(exc)) from None
+    apply_overrides(table, parsed, with_set)
+    return from_dict(table, with_set)
+
+
+def from_dict(table: dict, source: str) -> Scenario:
+    try:
+        cfg = validate_table(ScenarioCfg, table, "")
+        if cfg.constraints.from_model is None:
+            for key in ("b1", "b2", "tau_d"):
+                if getattr(cfg.constraints, key) is None:
+                    raise ConfigValueError(f"constraints.{key}", "missing required key (or give "
+                                           "constraints.from_model to take it from the model's limits)")
+        from blf_mujoco import plugins  # a "module:factory" kind, or an installed package's entry point
+
+        plugins.ensure("controllers", cfg.controller.get("kind"), "controller.kind")
+        plugins.ensure("models", cfg.model.name, "model.name")
+        plugins.ensure("references", cfg.reference.get("kind"), "reference.kind")
+        approx_raw = cfg.controller.get("approximator")
+        if isinstance(approx_raw, dict):
+            plugins.ensure("approximators", approx_raw.get("kind"), "controller.approximator.kind")
+        kind = cfg.controller.get("kind")
+        if kind not in controllers.controller_kinds():
+            raise ConfigValueError("controller.kind", f"unknown controller {kind!r}; known: "
+                                   f"{', '.join(controllers.controller_kinds())}")
+        ctrl = validate_table(controllers.get_controller(kind).params, cfg.controller, "controller")
+        if cfg.model.name not in models.model_names():
+            raise ConfigValueError("model.name", f"unknown model {cfg.model.name!r}; known: "
+                                   f"{', '.join(models.model_names())}")
+        model_params = validate_table(models.get_model(cfg.model.name).params, cfg.model.params,
+                                      "model.params")
+        ref_kind = cfg.reference.get("kind")
+        if ref_kind not in reference_kinds():
+            raise ConfigValueError("reference.kind", f"unknown reference {ref_kind!r}; known: "
+                                   f"{', '.join(reference_kinds())}")
+        ref = validate_table(get_reference(ref_kind).params, cfg.reference, "reference")
+        approx = getattr(ctrl, "approximator", None)
+        if isinstance(approx, dict):  # a nested registry table: check it now, not at build time
+            from blf_mujoco.approximators import approximator_kinds, get_approximator
+
+            if approx.get("kind") not in approximator_kinds():
+                raise ConfigValueError("controller.approximator.kind", f"unknown approximator "
+                                       f"{approx.get('kind')!r}; known: {', '.join(approximator_kinds())}")
+            validate_table(get_approximator(approx["kind"]).params, approx, "controller.approximator")
+        steps = cfg.sim.t_end / (cfg.sim.timestep * cfg.sim.control_decimation)
+        if steps < 1:
+            raise ConfigValueError("sim.t_end", "shorter than one control period")
+        if steps > MAX_STEPS * cfg.output.record_every:
+            raise ConfigValueError("sim.timestep", f"sim.t_end / (timestep x control_decimation) = "
+                                   f"{steps:.3g} control periods, recorded every {cfg.output.record_every}: "
+                                   f"at most {MAX_STEPS:.0e} rows are recorded (raise output.record_every, "
+                                   f"shorten the run or use a longer step)")
+        if cfg.sensor.actuation_delay > min(steps, MAX_STEPS):  # its ring buffer has delay + 1 rows
+            raise ConfigValueError("sensor.actuation_delay", f"{cfg.sensor.actuation_delay} control periods: "
+                                   f"longer than the run ({math.floor(steps)} periods)")
+        if cfg.metrics.settle_time >= cfg.sim.t_end:
+            raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
+        if not cfg.video.file.lower().endswith(".mp4"):
+            raise ConfigValueError("video.file", f"must end in .mp4 (H.264 in MP4), got {cfg.video.file!r}")
+    except ConfigValueError as exc:
+        raise ScenarioError(source, exc.key, exc.message) from None
+    return Scenario(source, cfg, ctrl, model_params, ref)
+
