@@ -321,16 +321,6 @@ def _plot(rows_path: Path, keys: list[str], out: Path) -> list[Path]:
 
 
 # ---------------------------------------------------------------------------------- running
-def _scenario_key_error(exc: ScenarioError, keys: list[str]) -> str | None:
-    """The swept (or set) key that an error says is not a key of the scenario, if it does."""
-    for k in keys:
-        if exc.message == "unknown key" and (exc.key == k or k.startswith(exc.key + ".")):
-            return k
-        if exc.message.startswith("is a value, not a table") and k.startswith(exc.key + "."):
-            return k
-    return None
-
-
 def _check_probe(cfg: SweepCfg, base: Path, source: str):
     """Errors of the sweep itself, found on the probe points (:func:`_probe`) before anything is
     written: a key that is not a key of the scenario, or a base that no probed point makes valid.
@@ -346,7 +336,7 @@ def _check_probe(cfg: SweepCfg, base: Path, source: str):
         try:
             res = scenario.resolve(scenario.load(base, overrides_for(cfg, p)))
         except ScenarioError as exc:
-            bad = _scenario_key_error(exc, [k for _, k in keys])
+            bad = batch.scenario_key_error(exc, [k for _, k in keys])
             if bad is not None:
                 raise ScenarioError(source, next(w for w, k in keys if k == bad),
                                     f"not a key of the scenario ({exc.key}: {exc.message})") from None
@@ -401,7 +391,7 @@ def run_sweep(path: str | Path, out: Path | None = None, executor: str = "local"
                     continue
                 yield b.prepare(i, p, scn, str(base))
 
-        bar = _bar(progress, cfg.name, n_points)
+        bar = batch.progress_bar(progress, cfg.name, n_points)
 
         def on_row(r: dict) -> None:
             summary.add(r)
@@ -427,14 +417,6 @@ def run_sweep(path: str | Path, out: Path | None = None, executor: str = "local"
         if fh is not None:
             fh.close()
     return result
-
-
-def _bar(progress: bool, name: str, total: int):
-    if not progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=name, unit="run", smoothing=0.1, file=sys.stderr)
 
 
 def summary_markdown(s: dict) -> str:

@@ -367,7 +367,7 @@ def test_a_point_of_other_code_is_rerun(tmp_path, monkeypatch):
 
     spec, out = _sweep_file(tmp_path), tmp_path / "o"
     assert sweep.run_sweep(spec, out, workers=1, progress=False)["ran"] == 2
-    monkeypatch.setattr(batch, "code_identity", lambda: "another-version")
+    monkeypatch.setattr(batch.points, "code_identity", lambda: "another-version")
     s = sweep.run_sweep(spec, out, workers=1, progress=False)
     assert s["resumed"] == 0 and s["stale"] == 2 and "the code changed" in next(iter(s["stale_reasons"]))
 
