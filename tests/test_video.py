@@ -138,14 +138,14 @@ def test_bad_video_options_are_one_line_and_write_nothing(root, tmp_path, capsys
 
 
 def test_no_backend_is_a_one_line_error_before_the_run(root, tmp_path, monkeypatch):
-    monkeypatch.setattr(video, "_selected", None)
+    monkeypatch.setattr(video.gl, "_selected", None)
     monkeypatch.delenv("MUJOCO_GL", raising=False)
-    monkeypatch.setattr(video, "_probe", lambda name: "libEGL.so.1: cannot open shared object file")
+    monkeypatch.setattr(video.gl, "_probe", lambda name: "libEGL.so.1: cannot open shared object file")
 
     def no_osmesa(name):
         raise ImportError("libOSMesa.so.8: cannot open shared object file")
 
-    monkeypatch.setattr(video, "_context_class", no_osmesa)
+    monkeypatch.setattr(video.gl, "_context_class", no_osmesa)
     res = scenario.resolve(scenario.load(root / "blf_mujoco" / "scenarios" / "paper_one_link.toml", ["video.enabled=true"]))
     setup = runner.build(res)
     with pytest.raises(ScenarioError) as err:
@@ -157,15 +157,15 @@ def test_no_backend_is_a_one_line_error_before_the_run(root, tmp_path, monkeypat
 
 
 def test_egl_missing_falls_back_to_osmesa_with_a_message(monkeypatch):
-    monkeypatch.setattr(video, "_selected", None)
+    monkeypatch.setattr(video.gl, "_selected", None)
     monkeypatch.delenv("MUJOCO_GL", raising=False)
-    monkeypatch.setattr(video, "_probe", lambda name: "libEGL.so.1: cannot open shared object file")
+    monkeypatch.setattr(video.gl, "_probe", lambda name: "libEGL.so.1: cannot open shared object file")
     tried = []
 
     class FakeContext:
         pass
 
-    monkeypatch.setattr(video, "_context_class", lambda name: tried.append(name) or FakeContext)
+    monkeypatch.setattr(video.gl, "_context_class", lambda name: tried.append(name) or FakeContext)
     notes = []
     assert video.select_backend(notes.append) == ("osmesa", FakeContext)
     assert tried == ["osmesa"]  # EGL was never imported in this process
@@ -173,7 +173,30 @@ def test_egl_missing_falls_back_to_osmesa_with_a_message(monkeypatch):
 
 
 def test_mujoco_gl_that_cannot_render_offscreen_is_refused(monkeypatch):
-    monkeypatch.setattr(video, "_selected", None)
+    monkeypatch.setattr(video.gl, "_selected", None)
     monkeypatch.setenv("MUJOCO_GL", "wgl")
     with pytest.raises(video.VideoUnavailable, match="MUJOCO_GL='wgl' cannot render offscreen"):
         video.select_backend()
+
+
+def test_the_video_samples_the_runs_reference_not_a_second_one(root, monkeypatch, tmp_path):
+    """The recorder takes ``setup.reference`` (no second build: a second IK solve for a cartesian
+    reference); no GL backend is needed to check it."""
+    from blf_mujoco import reference
+    from blf_mujoco.video import recorder
+
+    setup = runner.build(scenario.resolve(scenario.load("paper_one_link", ["video.enabled=true"])))
+
+    class Fake:
+        def __init__(self, *a, **k):
+            self.frames, self.gl_renderer = 0, ""
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(recorder, "FrameRenderer", Fake)
+    monkeypatch.setattr(recorder, "Mp4Writer", Fake)
+    monkeypatch.setattr(reference, "build_reference", lambda *a, **k: pytest.fail("a second reference"))
+    rec = video.recorder_for(setup, tmp_path)
+    assert rec.reference is setup.reference
+    rec.close()
