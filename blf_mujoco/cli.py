@@ -261,12 +261,12 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_init(args) -> int:
-    from blf_mujoco import init
+    from blf_mujoco import starter
     from blf_mujoco.errors import ConfigValueError
 
     try:
         joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
-        print(init.starter(args.model, joints))
+        print(starter.starter(args.model, joints))
     except ConfigValueError as exc:
         raise ScenarioError("init", exc.key, exc.message) from None
     return 0

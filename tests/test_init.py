@@ -65,13 +65,13 @@ def _chain(path, n):
 
 
 def test_an_arm_of_more_joints_than_init_handles_is_one_line(tmp_path, capsys):
-    from blf_mujoco import init
+    from blf_mujoco import starter
 
-    arm = _chain(tmp_path / "snake.xml", init.MAX_JOINTS + 1)
+    arm = _chain(tmp_path / "snake.xml", starter.MAX_JOINTS + 1)
     assert cli.main(["init", str(arm)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"MODEL: the arm has {init.MAX_JOINTS + 1} joints" in err
-    names = ",".join(f"j{i}" for i in range(init.MAX_JOINTS + 1))
+    assert err.count("\n") == 1 and f"MODEL: the arm has {starter.MAX_JOINTS + 1} joints" in err
+    names = ",".join(f"j{i}" for i in range(starter.MAX_JOINTS + 1))
     assert cli.main(["init", str(arm), "--joints", names]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--joints: 101 joints" in err and "at most 100" in err
