@@ -218,7 +218,7 @@ def build(res: Resolved) -> Setup:
                 raise OutsideDomain(scn.source, "initial", f"the initial error {b.signal}(0)[{b.joint}] = "
                                     f"{b.value:.4g} is outside its barrier {b.bound:.4g} (from the initial state, "
                                     f"the reference at t=0 and the controller's gains): the law is undefined "
-                                    f"there") from None
+                                    f"there" + (f" (joint {b.name})" if getattr(b, "name", "") else "")) from None
             if tries >= 10_000:
                 raise scn.error("initial.random", "no initial state inside the barriers in 10000 draws "
                                 "from the box: widen the barriers or lower random_fraction") from None

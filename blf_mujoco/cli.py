@@ -38,6 +38,18 @@ from pathlib import Path
 
 from blf_mujoco.errors import ScenarioError
 
+#: What ``blf-mujoco --help`` says first: what the tool is and what it does, in one paragraph.
+DESCRIPTION = (
+    "A MuJoCo testbed for the constrained adaptive neural-network controller of Wang, Sun, Pan & Yu "
+    "(ISNN 2017): a barrier-Lyapunov backstepping law that keeps a robot arm's joint positions, "
+    "velocities and torques inside their bounds while a neural network learns the arm's unknown "
+    "dynamics. A scenario (a TOML file, or a shipped one by name: `blf-mujoco list`) names the arm, "
+    "the reference, the constraints and the controller; `run` simulates it and writes its metrics, "
+    "time series and plots, `compare` runs several controllers on it like with like, `check` says "
+    "whether the paper's conditions hold, `sweep` and `benchmark` run many, and `init` writes a "
+    "starter scenario for your own arm."
+)
+
 _SUMMARY_ROWS = [
     ("rms_e1", "rms e1 (rad)"),
     ("rms_e1_settled", "rms e1, t > settle (rad)"),
@@ -266,7 +278,16 @@ def cmd_init(args) -> int:
 
     try:
         joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
-        print(starter.starter(args.model, joints))
+        if args.out is None:
+            print(starter.starter(args.model, joints))
+        else:
+            out = Path(args.out)
+            if out.exists():
+                raise ScenarioError("init", "--out", f"{args.out} exists: init does not overwrite a scenario")
+            text = starter.starter(args.model, joints, folder=out.parent)
+            from blf_mujoco import outputs
+
+            outputs.write_atomic(out, text)
     except ConfigValueError as exc:
         raise ScenarioError("init", exc.key, exc.message) from None
     return 0
@@ -307,7 +328,9 @@ def _number(low: float, integer: bool = False):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="blf-mujoco", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="blf-mujoco", description=DESCRIPTION,
+                                epilog="Exit codes: 0 ok; 2 invalid input; 3 a constraint violated or a breakdown; 4 diverged; "
+                                       "5 MuJoCo rejected the torque; 6 the controller raised. Every key: docs/scenarios.md.")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                         help="import MODULE (a module name or a .py file) first: its controllers, "
@@ -375,6 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("model", help="a registered model (blf-mujoco list), or an arm file (.xml MJCF, .urdf)")
     i.add_argument("--joints", metavar="A,B,...", help="an arm file's actuated chain, base to tip (default: every "
                                                        "hinge/slide joint; the others are removed)")
+    i.add_argument("--out", metavar="FILE.toml", help="write the scenario here (refused if it exists) instead of "
+                                                      "printing it; the arm file's path is written relative to "
+                                                      "FILE's folder (printed: relative to the current directory)")
     i.set_defaults(func=cmd_init)
     ls = sub.add_parser("list", parents=[common], help="list registered models, controllers, approximators, scenarios")
     ls.set_defaults(func=cmd_list)
@@ -394,6 +420,29 @@ def _mujoco_import_error() -> str | None:
     return None
 
 
+def _cwd_for_plugin(spec: str) -> None:
+    """``--plugin NAME`` finds a module NAME in the current directory too: when no installed module
+    has that name, the current directory is appended to ``sys.path`` (after every other entry, so
+    it never shadows an installed module; sweep and benchmark workers inherit it). Only for
+    ``--plugin``: without one the current directory is not on the path."""
+    import importlib.util
+
+    from blf_mujoco import plugins
+
+    if spec.startswith("--") or plugins.module_name_problem(spec) is not None:
+        return  # a file path (loaded as a file) or not a module name (the import reports it)
+    cwd = os.getcwd()
+    if any(os.path.abspath(p or os.curdir) == cwd for p in sys.path):
+        return
+    try:
+        found = importlib.util.find_spec(spec.split(".")[0])
+    except (ImportError, ValueError):
+        found = None
+    if found is None and (os.path.isfile(os.path.join(cwd, spec.split(".")[0] + ".py"))
+                          or os.path.isdir(os.path.join(cwd, spec.split(".")[0]))):
+        sys.path.append(cwd)
+
+
 def _load_plugins(specs: list[str], allowed: list[str]) -> None:
     from blf_mujoco import plugins
 
@@ -402,6 +451,7 @@ def _load_plugins(specs: list[str], allowed: list[str]) -> None:
         if problem:
             raise ScenarioError(f"--allow-import {name}", "", problem)
     for spec in specs:
+        _cwd_for_plugin(spec)
         try:
             plugins.load_plugin(spec)
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's module: one line, whatever it raised

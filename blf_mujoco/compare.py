@@ -382,8 +382,10 @@ def _write(scn, ents, results, out_dir: Path, command: str, series: bool) -> Non
             d.mkdir(parents=True, exist_ok=True)
             write_json(d / "metrics.json", metrics.jsonable(r.metrics))
         if r is None or not series:
+            from blf_mujoco.plugins import loaded_plugins
+
             write_atomic(d / "scenario.toml", f"# resolved from {e.res.scenario.source}\n"
-                         + scenario.to_toml(e.res.to_dict()))
+                         + scenario.needs_line(loaded_plugins()) + scenario.to_toml(e.res.to_dict()))
     table = rows(results)
     write_csv(table, out_dir / "compare.csv")
     ran = [(e, r) for e, r in results if r is not None]

@@ -65,12 +65,14 @@ class OutsideDomain(ScenarioError):
 class BarrierBreach(Exception):
     """An error left its barrier (|e_j,i| >= k_j,i): the BLF control law is undefined there."""
 
-    def __init__(self, signal: str, joint: int, value: float, bound: float):
+    def __init__(self, signal: str, joint: int, value: float, bound: float, name: str = ""):
         self.signal = signal
-        self.joint = joint
+        self.joint = joint  # index, 0-based
         self.value = value
         self.bound = bound
-        super().__init__(f"|{signal}[{joint}]| = {abs(value):.6g} reached its barrier {bound:.6g}")
+        self.name = name  # the arm's joint name (the model's), "" if unknown
+        at = f" (joint {name})" if name else ""
+        super().__init__(f"|{signal}[{joint}]| = {abs(value):.6g} reached its barrier {bound:.6g}{at}")
 
 
 class ConfigValueError(ValueError):

@@ -451,7 +451,8 @@ def write_outputs(result, res, out_dir: Path, plots: bool = True) -> list[Path]:
     """metrics.json, timeseries.npz (unless the series were streamed there), scenario.toml (resolved)
     and the Fig. 1 panels, into ``out_dir`` (a staging folder: :class:`RunFolder`)."""
     from blf_mujoco import metrics
-    from blf_mujoco.scenario import to_toml
+    from blf_mujoco.plugins import loaded_plugins
+    from blf_mujoco.scenario import needs_line, to_toml
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -462,7 +463,8 @@ def write_outputs(result, res, out_dir: Path, plots: bool = True) -> list[Path]:
             np.savez_compressed(fh, joint_names=np.array(res.joint_names), **dict(result.series))
     written.append(p)
     written.append(write_atomic(out_dir / "scenario.toml",
-                                f"# resolved from {res.scenario.source}\n" + to_toml(res.to_dict())))
+                                f"# resolved from {res.scenario.source}\n" + needs_line(loaded_plugins())
+                                + to_toml(res.to_dict())))
     if plots and res.cfg.output.plots:
         from blf_mujoco import plots as plotting
 

@@ -34,8 +34,9 @@ def save(fig, path: Path, dpi: int = 110) -> Path:
     return path
 
 
-def _decorate(ax, bound, j: int, r: int, rows: int, n: int, label: str) -> None:
-    """Bounds +-b around c (``bound`` = (b, c or None)), labels, title and grid of panel (r, j)."""
+def _decorate(ax, bound, j: int, r: int, rows: int, n: int, label: str, names: list[str] | None = None) -> None:
+    """Bounds +-b around c (``bound`` = (b, c or None)), labels, title and grid of panel (r, j);
+    the column's title is the arm's joint name (``names``, the model's), else "joint j+1"."""
     if bound is not None:
         b, c = bound
         c = 0.0 if c is None else c[j]
@@ -44,13 +45,13 @@ def _decorate(ax, bound, j: int, r: int, rows: int, n: int, label: str) -> None:
     if j == 0:
         ax.set_ylabel(label)
     if r == 0 and n > 1:
-        ax.set_title(f"joint {j + 1}", fontsize=9)
+        ax.set_title(names[j] if names is not None and j < len(names) else f"joint {j + 1}", fontsize=9)
     if r == rows - 1:
         ax.set_xlabel("t (s)")
     ax.grid(alpha=0.3)
 
 
-def _panel(rows, t, n, title, path: Path, width_per_col=3.6, height_per_row=2.0):
+def _panel(rows, t, n, title, path: Path, width_per_col=3.6, height_per_row=2.0, names: list[str] | None = None):
     cols = min(n, _MAX_COLS)
     fig, axes = plt.subplots(len(rows), cols, figsize=(max(6.0, width_per_col * cols),
                                                       height_per_row * len(rows) + 0.6),
@@ -61,7 +62,7 @@ def _panel(rows, t, n, title, path: Path, width_per_col=3.6, height_per_row=2.0)
             for y, style, name in curves:
                 if y is not None:
                     ax.plot(t, y[:, j], style, lw=1.0, label=name)
-            _decorate(ax, bound, j, r, len(rows), n, label)
+            _decorate(ax, bound, j, r, len(rows), n, label, names)
         if any(name for _, _, name in curves) or bound is not None:
             axes[r, 0].legend(fontsize=7, loc="upper right")
     fig.suptitle(title, fontsize=10)
@@ -84,14 +85,14 @@ def fig1(series: dict[str, np.ndarray], res, out_dir: Path) -> list[Path]:
     if "e3" in series:
         rows.append(("e3 (N m)", [(series["e3"], "b-", "")], (k["k3"], None)))
     written.append(_panel(rows, t, n, f"{name}: (a) tracking errors and barriers",
-                          out_dir / "fig1a_errors.png"))
+                          out_dir / "fig1a_errors.png", names=res.joint_names))
     rows = [
         ("q (rad)", [(series["q"], "b-", "q"), (series["yd"], "k:", "y_d")], (res.b1, res.q_center)),
         ("q' (rad/s)", [(series["qd"], "b-", "")], (res.b2, None)),
         ("tau (N m)", [(series["tau_cmd"], "b-", "commanded")], (res.tau_d, None)),
     ]
     written.append(_panel(rows, t, n, f"{name}: (b) states and torque with constraints",
-                          out_dir / "fig1b_states.png"))
+                          out_dir / "fig1b_states.png", names=res.joint_names))
     if "f_hat" in series:
         ft = series["f"] - series["f_hat"]
         curves = [(ft, "b-", "f - f_hat")]
@@ -99,7 +100,7 @@ def fig1(series: dict[str, np.ndarray], res, out_dir: Path) -> list[Path]:
             curves.append((ft + series["minv_e3"], "g-", "f - (f_hat - M^-1 e3)"))
         written.append(_panel([("(rad/s^2)", curves, None)], t, n,
                               f"{name}: (c) NN approximation error", out_dir / "fig1c_f_tilde.png",
-                              height_per_row=2.6))
+                              height_per_row=2.6, names=res.joint_names))
     return written
 
 
@@ -137,7 +138,8 @@ def overlay(runs: dict[str, dict[str, np.ndarray]], res, out_dir: Path, oracle: 
                     ax.plot(s0["t"], s0["yd"][:, j], "k:", lw=1.0, label="y_d")
                 if key == "abs_e1":
                     ax.set_yscale("log")
-                _decorate(ax, None if bound is None else (bound, center), j, r, len(rows), n, label)
+                _decorate(ax, None if bound is None else (bound, center), j, r, len(rows), n, label,
+                          res.joint_names)
         axes[0, 0].legend(fontsize=7, loc="upper right")
         f.suptitle(f"{name}: {title}", fontsize=10)
         f.tight_layout()

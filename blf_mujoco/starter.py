@@ -18,12 +18,15 @@ The hard part of using the BLF law on a new arm is its gains; this writes a scen
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from blf_mujoco import models
 from blf_mujoco.errors import ConfigValueError
+from blf_mujoco.scenario.toml_io import _toml_value
 
 OMEGA_DT_JOINT = 0.05  # target omega dt per joint (the diagonal estimate)
 OMEGA_DT_MAX = 0.08  # the coupled loop's omega dt at most
@@ -39,11 +42,22 @@ def _fmt(x) -> str:
     return "[" + ", ".join(f"{float(v):.6g}" for v in x) + "]"
 
 
-def starter(model_name: str, joints: list[str] | None = None) -> str:
-    """The TOML text of a starter scenario for a registered model (its default parameters), or for
-    an arm file (MJCF ``.xml`` or URDF ``.urdf``: model ``file``, with ``joints`` the chain)."""
-    from pathlib import Path
+def relative_to(path: Path, folder: Path) -> str:
+    """``path`` as the scenario file in ``folder`` names it: relative to that folder (so that the
+    scenario and its arm move together; a scenario's files are read relative to its own folder),
+    or absolute where no relative path exists (another drive)."""
+    try:
+        return Path(os.path.relpath(Path(path).resolve(), Path(folder).resolve())).as_posix()
+    except ValueError:
+        return Path(path).resolve().as_posix()
 
+
+def starter(model_name: str, joints: list[str] | None = None, folder: str | Path | None = None) -> str:
+    """The TOML text of a starter scenario for a registered model (its default parameters), or for
+    an arm file (MJCF ``.xml`` or URDF ``.urdf``: model ``file``, with ``joints`` the chain).
+
+    ``folder``: where the scenario will be saved (default: the current directory, as for
+    ``blf-mujoco init ARM.xml > my.toml``); the arm file is written relative to it."""
     from blf_mujoco import plugins
 
     file_params = None
@@ -52,6 +66,7 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
         if not path.is_file():
             raise ConfigValueError("MODEL", f"no such file: {model_name}")
         file_params = {"file": str(path.resolve()), **({"joints": list(joints)} if joints else {})}
+        shown = relative_to(path, Path(folder) if folder is not None else Path.cwd())
         model_name = "file"
     elif joints:
         raise ConfigValueError("--joints", "chooses the chain of an arm file (.xml or .urdf), not of a registered model")
@@ -157,9 +172,9 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
         omega_dt = OMEGA_DT_MAX
     period = 2 * math.pi / OMEGA_REF
     lines = [
-        (f"# Starter scenario for the arm in {file_params['file']}, written by" if file_params else
+        (f"# Starter scenario for the arm in {shown}, written by" if file_params else
          f"# Starter scenario for the model {model_name!r} ({entry.description}), written by"),
-        f"# `blf-mujoco init {file_params['file'] if file_params else model_name}`. Every number below can be "
+        f"# `blf-mujoco init {shown if file_params else model_name}`. Every number below can be "
         "changed; `blf-mujoco check` says",
         "# whether the theorem's condition (35) holds and what omega dt the e2-e3 loop has.",
         "# Constraint box: " + ("the model's own limits (URDF <limit> / MJCF range), 0.9 x half of each "
@@ -178,7 +193,7 @@ def starter(model_name: str, joints: list[str] | None = None) -> str:
         f'name = "{model_name}"',
         *([f"params = {{armature = {armature:g}}}   # kg m^2, see the note above"] if armature is not None
           and file_params is None else []),
-        *(["", "[model.params]", f'file = "{file_params["file"]}"',
+        *(["", "[model.params]", f"file = {_toml_value(shown)}   # relative to this file's folder",
            f"joints = [{', '.join(repr(j).replace(chr(39), chr(34)) for j in joints_chosen)}]   # base to tip",
            *([f"armature = {armature:g}   # kg m^2, see the note above"] if armature is not None else [])]
           if file_params is not None else []),

@@ -63,9 +63,7 @@ def test_arguments_of_the_wrong_type_are_scenario_errors(kwargs, key, tmp_path, 
 def test_one_override_may_be_a_plain_string():
     table = tomllib.loads(scenario.locate("paper_one_link").read_text())
     table["sim"]["t_end"] = 0.05
-    with pytest.raises(ScenarioError, match="metrics.settle_time"):  # the shipped settle time is longer
-        blf_mujoco.run(table)
     one = blf_mujoco.run(table, "metrics.settle_time=0.01")  # one string: one override, not 25 characters
-    assert one.status == "ok" and one.metrics["steps"] == 50
+    assert one.status == "ok" and one.metrics["steps"] == 50 and one.metrics["settle_time"] == 0.01
     with pytest.raises(ScenarioError, match=r"paper_one_link\.toml: overrides: apply to a path"):
         blf_mujoco.run(scenario.load("paper_one_link"), "sim.t_end=0.05")

@@ -58,7 +58,6 @@ CASES = [
     ("explicit centres of the wrong width",
      lambda t: t["controller"]["approximator"].update(layout="explicit", centers=[[0.0, 0.0, 0.0]]),
      "controller.approximator.centers", "rows of 2"),
-    ("settle time past the end", lambda t: t["metrics"].update(settle_time=100.0), "metrics.settle_time", "<"),
     ("tau_zero with a small k3", lambda t: t["controller"].update(e3_init="tau_zero", k3=0.5),
      "controller.e3_init", "tau_r(0)"),
 ]

@@ -42,3 +42,8 @@ def test_a_wheel_install_runs_a_shipped_scenario_from_another_folder(tmp_path):
     listed = subprocess.run([str(env_dir / "bin" / "python"), "-m", "blf_mujoco", "list"], check=True,
                             capture_output=True, text=True, cwd=elsewhere, env=env).stdout
     assert "paper_one_link_stress" in listed and "sweeps/paper_one_link_random_init" in listed
+    # The examples of docs/extending.md ship too, as the package blf_mujoco.examples (issue 18).
+    folder = subprocess.run([str(env_dir / "bin" / "python"), "-c", "from importlib.resources import files; "
+                             "print(files('blf_mujoco.examples'))"], check=True, capture_output=True, text=True,
+                            cwd=elsewhere, env=env).stdout.strip()
+    assert folder.startswith(str(purelib)) and {"my_controller.py", "my_arm.xml", "my_arm.toml"} <= set(os.listdir(folder))

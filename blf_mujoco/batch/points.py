@@ -193,7 +193,7 @@ def run_point(run_dir: str, toml_text: str, source: str, params: dict, keep_time
     kill = os.environ.get(TEST_KILL_ENV)
     if kill and kill in [f"{k}={v}" for k, v in params.get("label", {}).items()]:  # test-only: see TEST_KILL_ENV
         os.kill(os.getpid(), getattr(signal, "SIGKILL", signal.SIGTERM))
-    outputs.write_atomic(run_dir / "scenario.toml", toml_text)
+    outputs.write_atomic(run_dir / "scenario.toml", scenario.needs_line(plugin_specs) + toml_text)
     try:
         scn = scenario.load_table(scenario.parse_toml(toml_text, source), None, source)
         setup = runner.build(scenario.resolve(scn))

@@ -194,11 +194,14 @@ class BLFController(Controller):
 def breach_from_code(code: int, c: BLFController, value: float | None = None) -> BarrierBreach:
     """The BarrierBreach for a non-zero code of :func:`blf_mujoco.kernels.blf_errors`."""
     n = c.n
+    m = c.nominal.model  # the arm's joint names are the compiled model's (joint i drives dof i)
     if code <= n:
         i = code - 1
-        return BarrierBreach("e1", i, float(c.e1[i] if value is None else value), float(c.k1[i]))
+        return BarrierBreach("e1", i, float(c.e1[i] if value is None else value), float(c.k1[i]),
+                             m.joint(int(m.dof_jntid[i])).name)
     i = code - 1 - n
-    return BarrierBreach("e2", i, float(c.e2[i] if value is None else value), float(c.k2[i]))
+    return BarrierBreach("e2", i, float(c.e2[i] if value is None else value), float(c.k2[i]),
+                         m.joint(int(m.dof_jntid[i])).name)
 
 
 class BLFParams(StrictModel):

@@ -22,6 +22,7 @@ The package: :mod:`~blf_mujoco.scenario.config` (the schema), :mod:`~blf_mujoco.
 from blf_mujoco.scenario.config import (
     MAX_STEPS,
     ONE_HORIZON,
+    SETTLE_FRACTION,
     ConstraintsCfg,
     FromModelCfg,
     InitialCfg,
@@ -38,12 +39,21 @@ from blf_mujoco.scenario.config import (
 from blf_mujoco.scenario.load import SCENARIOS_DIR, from_dict, load, load_table, locate, shipped_scenarios
 from blf_mujoco.scenario.overrides import _show, apply_overrides, parse_override
 from blf_mujoco.scenario.resolve import Resolved, resolve
-from blf_mujoco.scenario.toml_io import MAX_FILE_BYTES, _toml_value, parse_toml, read_toml, to_toml
+from blf_mujoco.scenario.toml_io import (
+    MAX_FILE_BYTES,
+    NEEDS,
+    _toml_value,
+    needs_line,
+    parse_toml,
+    read_needs,
+    read_toml,
+    to_toml,
+)
 
 __all__ = [
-    "MAX_FILE_BYTES", "MAX_STEPS", "ONE_HORIZON", "SCENARIOS_DIR", "ConstraintsCfg", "FromModelCfg",
-    "InitialCfg", "MetaCfg", "MetricsCfg", "ModelCfg", "NominalCfg", "OutputCfg", "Resolved", "Scenario",
-    "ScenarioCfg", "SimCfg", "VideoCfg", "_show", "_toml_value", "apply_overrides", "from_dict", "load",
-    "load_table", "locate", "parse_override", "parse_toml", "read_toml", "resolve", "shipped_scenarios",
-    "to_toml",
+    "MAX_FILE_BYTES", "MAX_STEPS", "NEEDS", "needs_line", "read_needs", "ONE_HORIZON", "SETTLE_FRACTION",
+    "SCENARIOS_DIR", "ConstraintsCfg", "FromModelCfg", "InitialCfg", "MetaCfg", "MetricsCfg", "ModelCfg",
+    "NominalCfg", "OutputCfg", "Resolved", "Scenario", "ScenarioCfg", "SimCfg", "VideoCfg", "_show",
+    "_toml_value", "apply_overrides", "from_dict", "load", "load_table", "locate", "parse_override",
+    "parse_toml", "read_toml", "resolve", "shipped_scenarios", "to_toml",
 ]

@@ -96,8 +96,14 @@ class NominalCfg(StrictModel):
     mass_scale: PositiveFloat = 1.0  # the controller's model: every body's mass and inertia x this
 
 
+#: A run no longer than ``metrics.settle_time`` (a short run) settles at this fraction of
+#: ``sim.t_end`` instead: the "settled" metrics cover its second half (docs/scenarios.md#metrics).
+SETTLE_FRACTION = 0.5
+
+
 class MetricsCfg(StrictModel):
-    settle_time: NonNegativeFloat = 2.0  # s, start of the "settled" window of the metrics
+    #: s, start of the "settled" window of the metrics; at least sim.t_end: SETTLE_FRACTION x t_end
+    settle_time: NonNegativeFloat = 2.0
 
 
 class OutputCfg(StrictModel):

@@ -15,7 +15,7 @@ from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
 from blf_mujoco.reference import get_reference, reference_kinds
 from blf_mujoco.scenario.config import MAX_STEPS, Scenario, ScenarioCfg
 from blf_mujoco.scenario.overrides import _show, apply_overrides, parse_override
-from blf_mujoco.scenario.toml_io import read_toml
+from blf_mujoco.scenario.toml_io import read_needs, read_toml
 from blf_mujoco.schema import validate_table
 
 #: The shipped scenarios (package data): ``blf-mujoco run NAME`` finds ``NAME.toml`` here.
@@ -50,27 +50,43 @@ def load(path: str | Path, overrides: list[str] | None = None) -> Scenario:
     path = locate(path)
     source = printable(str(path))  # written into outputs (``# resolved from ...``): one clean line
     table = read_toml(path, source)
-    _resolve_paths(table, Path(path).resolve().parent)
-    scn = load_table(table, overrides, source)
+    _resolve_paths(table, Path(path).resolve().parent)  # relative to the scenario file
+    try:
+        scn = load_table(table, overrides, source)
+    except ScenarioError as exc:
+        needs = read_needs(path)  # a resolved scenario that was run with plugins: say which
+        if needs and exc.key.split(".")[0] in ("controller", "model", "reference") and "unknown" in exc.message:
+            raise ScenarioError(exc.source, exc.key, f"{exc.message} (this scenario was written by a run "
+                                                     f"with plugins: give {needs})") from None
+        raise
     scn.path = Path(path)
     return scn
 
 
-def _resolve_paths(table: dict, folder: Path) -> None:
-    """Files a reference kind names (its ``path_fields``), given relative to the scenario file,
-    become absolute (so a resolved copy of the scenario reruns from anywhere)."""
+def _resolve_paths(table: dict, folder: Path, shipped: bool = False) -> None:
+    """Files a scenario names (``model.params.file``, a reference kind's ``path_fields``) given as
+    relative paths become absolute where the file exists relative to ``folder`` (a reference's file:
+    else to the shipped scenarios folder if ``shipped``, as its reader looks), so that a resolved
+    copy of the scenario (``scenario.toml`` of a run) reruns from anywhere. A file found in neither
+    is left as given (its reader then names the key)."""
+
+    def absolute(node: dict, key: str, folders: list[Path]) -> None:
+        value = node.get(key)
+        if not isinstance(value, str) or not value or Path(value).expanduser().is_absolute():
+            return
+        for folder in folders:
+            if (folder / value).exists():
+                node[key] = str((folder / value).resolve())
+                return
+
     model = table.get("model")
     if isinstance(model, dict) and isinstance(model.get("params"), dict):  # an arm from a file
-        value = model["params"].get("file")
-        if isinstance(value, str) and value and not Path(value).is_absolute() and (folder / value).exists():
-            model["params"]["file"] = str((folder / value).resolve())
+        absolute(model["params"], "file", [folder])
     ref = table.get("reference")
     if not isinstance(ref, dict) or ref.get("kind") not in reference_kinds():
         return
     for key in get_reference(ref["kind"]).path_fields:
-        value = ref.get(key)
-        if isinstance(value, str) and value and not Path(value).is_absolute() and (folder / value).exists():
-            ref[key] = str((folder / value).resolve())
+        absolute(ref, key, [folder, SCENARIOS_DIR] if shipped else [folder])
 
 
 def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenario:
@@ -89,6 +105,10 @@ def load_table(table: dict, overrides: list[str] | None, source: str) -> Scenari
         except ValueError as exc:
             raise ScenarioError(source, "", str(exc)) from None
     apply_overrides(table, parsed, with_set)
+    # A path set on the command line, or not found beside the scenario file, is relative to the
+    # current directory (a table file: else to the shipped scenarios folder, as its reader looks):
+    # written absolute, the resolved scenario reruns from anywhere.
+    _resolve_paths(table, Path.cwd(), shipped=True)
     return from_dict(table, with_set)
 
 
@@ -142,8 +162,6 @@ def from_dict(table: dict, source: str) -> Scenario:
         if cfg.sensor.actuation_delay > min(steps, MAX_STEPS):  # its ring buffer has delay + 1 rows
             raise ConfigValueError("sensor.actuation_delay", f"{cfg.sensor.actuation_delay} control periods: "
                                    f"longer than the run ({math.floor(steps)} periods)")
-        if cfg.metrics.settle_time >= cfg.sim.t_end:
-            raise ConfigValueError("metrics.settle_time", f"must be < sim.t_end = {cfg.sim.t_end}")
         if not cfg.video.file.lower().endswith(".mp4"):
             raise ConfigValueError("video.file", f"must end in .mp4 (H.264 in MP4), got {cfg.video.file!r}")
     except ConfigValueError as exc:

@@ -10,7 +10,7 @@ import numpy as np
 
 from blf_mujoco import models, resources
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.scenario.config import ConstraintsCfg, Scenario, ScenarioCfg
+from blf_mujoco.scenario.config import SETTLE_FRACTION, ConstraintsCfg, Scenario, ScenarioCfg
 from blf_mujoco.schema import StrictModel, broadcast_per_joint
 
 
@@ -59,6 +59,9 @@ def resolve(scn: Scenario) -> Resolved:
         joint_names = models.check_arm(probe)
         n = len(joint_names)
         cfg = broadcast_per_joint(scn.cfg, n, "")
+        if cfg.metrics.settle_time >= cfg.sim.t_end:  # a short run: its second half is "settled"
+            cfg = cfg.model_copy(update={"metrics": cfg.metrics.model_copy(
+                update={"settle_time": SETTLE_FRACTION * cfg.sim.t_end})})
         ctrl = broadcast_per_joint(scn.controller, n, "controller")
         ref = broadcast_per_joint(scn.reference, n, "reference")
         delay = cfg.sensor.actuation_delay  # the loop's ring buffer of commands: delay + 1 rows of n

@@ -129,3 +129,40 @@ def to_toml(table: dict) -> str:
 
     emit("", table)
     return "\n".join(lines).rstrip() + "\n"
+
+
+#: The comment line of a resolved scenario that names the plugins it was run with.
+NEEDS = "# needs: "
+
+
+def needs_line(specs: list[str] | tuple[str, ...]) -> str:
+    """``# needs: --plugin A --allow-import B`` (and a newline) for a resolved scenario written by a
+    process that loaded these plugin specs (:func:`blf_mujoco.plugins.loaded_plugins`); "" if none.
+    A plugin file is named by its absolute path, so that the line works from any folder."""
+    import shlex
+
+    words = []
+    for spec in specs:
+        if spec.startswith("--allow-import="):
+            words.append(f"--allow-import {shlex.quote(spec.split('=', 1)[1])}")
+        elif spec.lower().endswith(".py") or "/" in spec or "\\" in spec:
+            words.append(f"--plugin {shlex.quote(str(Path(spec).expanduser().resolve()))}")
+        else:
+            words.append(f"--plugin {shlex.quote(spec)}")
+    return f"{NEEDS}{' '.join(words)}\n" if words else ""
+
+
+def read_needs(path: str | Path) -> str:
+    """The plugins a resolved scenario file says it needs (the text after ``# needs: `` in its
+    leading comment lines), or ""."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            for _ in range(8):
+                line = fh.readline()
+                if not line.startswith("#"):
+                    break
+                if line.startswith(NEEDS):
+                    return line[len(NEEDS):].strip()
+    except OSError:
+        pass
+    return ""
