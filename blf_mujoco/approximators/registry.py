@@ -6,9 +6,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from pydantic import PlainSerializer
-
 import numpy as np
+from pydantic import PlainSerializer
 
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.registry import Registry
