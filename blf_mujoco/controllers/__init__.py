@@ -1,6 +1,6 @@
 """Controllers behind one interface (:class:`Controller`) and a registry."""
 
-from blf_mujoco.controllers import blf, cbf_qp, ctc, pd  # noqa: F401  (register the kinds)
+from blf_mujoco.controllers import blf, cbf_lwnn, cbf_qp, cbf_robust, ctc, ctc_pid, mpc, pd, ppc  # noqa: F401  (register the kinds)
 from blf_mujoco.controllers.base import (
     Controller,
     ControllerContext,

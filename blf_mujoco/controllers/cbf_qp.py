@@ -75,7 +75,8 @@ class CBFQPController(Controller):
     """Nominal law (computed torque or PD + gravity) filtered by a CBF QP; see the module docstring."""
 
     def __init__(self, n, nominal_model, q_center, b1, b2, tau_d, kp, kd, nominal_law, alpha_v, alpha1,
-                 alpha2, rho, rho_l1, margin, velocity_barrier, solver, solve_qp):
+                 alpha2, rho, rho_l1, margin, velocity_barrier, solver, solve_qp, delta=None, mass_error=0.0,
+                 learned=None):
         self.n = n
         self.model = nominal_model
         self.q_center = np.asarray(q_center, dtype=float).copy()  # rad
@@ -121,8 +122,30 @@ class CBFQPController(Controller):
         self._tmp = np.zeros(n)
         nv = 1 if velocity_barrier == "quadratic" else 2
         self._nv_rows = nv * n
-        m = nv * n + 2 * n
+        nb = nv * n + 2 * n  # the CBF conditions, one row each: a_r q''_j(r) <= c_r
+        # Model error (cbf_robust, docs/rivals.md): q''_true = f0 + A tau + d, |d_j| <= delta_j +
+        # eps |(A tau)_j|. delta (rad/s^2) enters h, eps doubles the rows (both signs of |.|).
+        self.delta = np.zeros(n) if delta is None else np.asarray(delta, dtype=float).copy()  # rad/s^2
+        self.mass_error = float(mass_error)  # eps, relative
+        self._nb = nb
+        m = nb if self.mass_error == 0.0 else 2 * nb
         nx = 3 * n
+        # Learned drift (cbf_lwnn): f0 += d_hat, from a LearnedDrift (None: the nominal model alone).
+        self.learned = learned
+        if learned is not None:
+            self.signals.update(learned.signals)
+        # Per row r: its joint j(r), its coefficient a_r on q''_j(r) and its right-hand side c_r.
+        r = np.arange(n)
+        self._row_joint = np.concatenate([r] * (nv + 2))
+        self._a = np.ones(nb)
+        if nv == 2:
+            self._a[n:2 * n] = -1.0
+        self._a[self._nv_rows + n:] = -1.0
+        self._c = np.zeros(nb)
+        self._abs_a = np.zeros(nb)
+        self._a_eps = np.zeros(nb)
+        self._Arows = np.zeros((nb, n))
+        self._fr = np.zeros(nb)
         # The QP in qpsolvers' form: min 1/2 x'Px + q'x  s.t.  G x <= h,  lb <= x <= ub.
         self.P = np.zeros((nx, nx))
         self.P[np.arange(n), np.arange(n)] = 2.0
@@ -134,12 +157,12 @@ class CBFQPController(Controller):
         self.lb = np.concatenate([-self.tau_d, np.zeros(2 * n)])
         self.ub = np.concatenate([self.tau_d, np.full(2 * n, np.inf)])
         self.x0 = np.zeros(nx)  # warm start: the last solution
-        # Constant slack columns: -1 on the joint's slack.
-        r = np.arange(n)
-        for k in range(nv):
-            self.G[k * n + r, n + r] = -1.0
-        self.G[self._nv_rows + r, 2 * n + r] = -1.0
-        self.G[self._nv_rows + n + r, 2 * n + r] = -1.0
+        # Constant slack columns: -1 on the joint's slack (the robust copy of a row shares its slack).
+        for base in (0, nb) if m == 2 * nb else (0,):
+            for k in range(nv):
+                self.G[base + k * n + r, n + r] = -1.0
+            self.G[base + self._nv_rows + r, 2 * n + r] = -1.0
+            self.G[base + self._nv_rows + n + r, 2 * n + r] = -1.0
         self._reset_counters()
 
     def _reset_counters(self) -> None:
@@ -155,6 +178,8 @@ class CBFQPController(Controller):
 
     def reset(self, q, qd, ref: RefSample) -> None:
         self._reset_counters()
+        if self.learned is not None:
+            self.learned.reset()
 
     # ------------------------------------------------------------------ one control period
     def compute(self, t, q, qd, ref: RefSample, tau) -> None:
@@ -170,12 +195,16 @@ class CBFQPController(Controller):
         mujoco.mj_solveM(nm.model, nm.data, self._sol, self._rhs)
         f0 = self._f0
         f0[:] = self._sol[0]
+        if self.learned is not None:  # f0 + d_hat: the nominal drift plus what the LWNN has learned
+            self.learned.estimate(q, qd, f0)
         # Nominal torque.
         if self.nominal_law == "ctc":
             np.multiply(self.kp, self.e1, out=self._acc)
             np.multiply(self.kd, self.e1_dot, out=self._tmp)
             self._acc += self._tmp
             np.subtract(ref.yd_ddot, self._acc, out=self._acc)
+            if self.learned is not None:  # cancel d_hat too: tau_nom = M (a - d_hat) + bias - passive
+                self._acc -= self.learned.d_hat
             np.dot(M, self._acc, out=self.tau_nom)
             self.tau_nom += self._bias
             self.tau_nom -= self._passive
@@ -188,41 +217,8 @@ class CBFQPController(Controller):
         # QP data, in place.
         np.negative(self.tau_nom, out=self.qvec[:n])  # 1/2 x'Px + q'x with P = 2 I on tau
         self.qvec[:n] *= 2.0
-        G, h, A = self.G, self.h, self._A
-        np.subtract(q, self.q_center, out=self._dq)
-        if self.velocity_barrier == "linear":
-            G[:n, :n] = A
-            np.negative(A, out=G[n:2 * n, :n])
-            np.subtract(self.b2, qd, out=h[:n])
-            h[:n] *= self.alpha_v
-            h[:n] -= f0
-            np.add(self.b2, qd, out=h[n:2 * n])
-            h[n:2 * n] *= self.alpha_v
-            h[n:2 * n] += f0
-        else:
-            np.multiply(A, qd[:, None], out=G[:n, :n])
-            G[:n, :n] *= 2.0
-            np.multiply(qd, qd, out=self._tmp)
-            np.subtract(self.b2 * self.b2, self._tmp, out=h[:n])
-            h[:n] *= self.alpha_v
-            np.multiply(qd, f0, out=self._tmp)
-            self._tmp *= 2.0
-            h[:n] -= self._tmp
-        r0 = self._nv_rows
-        a12, a1p2 = self.alpha1 * self.alpha2, self.alpha1 + self.alpha2
-        G[r0:r0 + n, :n] = A
-        np.negative(A, out=G[r0 + n:r0 + 2 * n, :n])
-        hp, hm = h[r0:r0 + n], h[r0 + n:r0 + 2 * n]
-        np.subtract(self.b1, self._dq, out=hp)
-        hp *= a12
-        np.multiply(qd, a1p2, out=self._tmp)
-        hp -= self._tmp
-        hp -= f0
-        np.add(self.b1, self._dq, out=hm)
-        hm *= a12
-        hm += self._tmp
-        hm += f0
-        # Solve.
+        self._rows(q, qd)
+                # Solve.
         t0 = time.perf_counter()
         try:
             if self.solver == "osqp":  # qpsolvers warns on each dense-to-sparse conversion and inexact exit
@@ -256,11 +252,65 @@ class CBFQPController(Controller):
             self.feasible[:] = 1.0 if ok else 0.0
             if not ok:
                 self.infeasible_steps += 1
+        if self.learned is not None:  # what the model (with d_hat) predicts this torque does
+            np.dot(self._A, tau, out=self._tmp)
+            self.learned.predict(self._tmp)
         np.subtract(tau, self.tau_nom, out=self.tau_correction)
         corr = float(np.abs(self.tau_correction).max())
         self.max_correction = max(self.max_correction, corr)
         if corr > _ACT_TOL:
             self.acted += 1
+
+    def _rows(self, q, qd) -> None:
+        """G and h of every CBF condition a_r q''_j <= c_r with q'' = f0 + A tau (+ d):
+
+            (a_r + eps |a_r|) A_j tau - s <= c_r - a_r f0_j - |a_r| delta_j
+            (a_r - eps |a_r|) A_j tau - s <= c_r - a_r f0_j - |a_r| delta_j   (only with eps > 0)
+
+        the worst case over |d_j| <= delta_j + eps |(A tau)_j| (a x + eps |x| <= c is the pair
+        (a +- eps) x <= c); eps = delta = 0 gives the rows of the module docstring."""
+        n, nb, f0, tmp = self.n, self._nb, self._f0, self._tmp
+        a, c = self._a, self._c
+        np.subtract(q, self.q_center, out=self._dq)
+        if self.velocity_barrier == "linear":  # a = +1, -1
+            np.subtract(self.b2, qd, out=c[:n])
+            c[:n] *= self.alpha_v
+            np.add(self.b2, qd, out=c[n:2 * n])
+            c[n:2 * n] *= self.alpha_v
+        else:  # a = 2 q'
+            np.multiply(qd, 2.0, out=a[:n])
+            np.multiply(qd, qd, out=tmp)
+            np.subtract(self.b2 * self.b2, tmp, out=c[:n])
+            c[:n] *= self.alpha_v
+        r0 = self._nv_rows
+        a12, a1p2 = self.alpha1 * self.alpha2, self.alpha1 + self.alpha2
+        cp, cm = c[r0:r0 + n], c[r0 + n:r0 + 2 * n]
+        np.subtract(self.b1, self._dq, out=cp)
+        cp *= a12
+        np.multiply(qd, a1p2, out=tmp)
+        cp -= tmp
+        np.add(self.b1, self._dq, out=cm)
+        cm *= a12
+        cm += tmp
+        # h = c - a f0_j - |a| delta_j
+        G, h = self.G, self.h
+        np.take(f0, self._row_joint, out=self._fr)
+        np.multiply(a, self._fr, out=self._fr)
+        np.subtract(c, self._fr, out=h[:nb])
+        np.abs(a, out=self._abs_a)
+        np.take(self.delta, self._row_joint, out=self._fr)
+        self._fr *= self._abs_a
+        h[:nb] -= self._fr
+        np.take(self._A, self._row_joint, axis=0, out=self._Arows)
+        if self.mass_error == 0.0:
+            np.multiply(self._Arows, a[:, None], out=G[:nb, :n])
+            return
+        np.multiply(self._abs_a, self.mass_error, out=self._a_eps)
+        np.add(a, self._a_eps, out=self._fr)
+        np.multiply(self._Arows, self._fr[:, None], out=G[:nb, :n])
+        np.subtract(a, self._a_eps, out=self._fr)
+        np.multiply(self._Arows, self._fr[:, None], out=G[nb:, :n])
+        h[nb:] = h[:nb]
 
     def summary(self) -> dict:
         steps = max(self.steps, 1)
@@ -272,13 +322,16 @@ class CBFQPController(Controller):
             "cbf_qp_failures": int(self.qp_failures),
             "cbf_max_correction": float(self.max_correction),
             "cbf_mean_solve_time_us": 1e6 * self.solve_time / steps,
+            **({"cbf_mass_error": self.mass_error, "cbf_delta_max": float(self.delta.max())}
+               if self.mass_error or self.delta.any() else {}),
+            **(self.learned.summary() if self.learned is not None else {}),
         }
 
 
 class CBFQPParams(StrictModel):
     """``[controller]`` of kind ``cbf_qp`` (see the module docstring for the CBF conditions)."""
 
-    kind: Literal["cbf_qp"] = "cbf_qp"
+    kind: Literal["cbf_qp"] = "cbf_qp"  # subclasses (cbf_robust, cbf_lwnn) override it
     nominal: Literal["ctc", "pd_gravity"] = "ctc"  # the nominal law filtered by the QP
     kp: PosPerJoint  # 1/s^2 (ctc) or N m/rad (pd_gravity)
     kd: PosPerJoint  # 1/s (ctc) or N m s/rad (pd_gravity)
@@ -296,10 +349,16 @@ class CBFQPParams(StrictModel):
                      "CBF-QP safety filter (position, velocity, torque box) around computed torque or "
                      "PD + gravity on the controller's nominal model")
 def build_cbf_qp(p: CBFQPParams, ctx: ControllerContext) -> CBFQPController:
+    return build_filter(p, ctx)
+
+
+def build_filter(p: CBFQPParams, ctx: ControllerContext, **extra) -> CBFQPController:
+    """The filter of ``p`` (a CBFQPParams or a subclass's), with ``extra`` constructor arguments
+    (``delta``, ``mass_error``: cbf_robust; ``learned``: cbf_lwnn)."""
     try:
         import qpsolvers
     except ImportError:
-        raise ConfigValueError("controller.kind", "cbf_qp needs the qpsolvers package "
+        raise ConfigValueError("controller.kind", f"{p.kind} needs the qpsolvers package "
                                                   "(pip install qpsolvers daqp osqp)") from None
     if p.solver not in qpsolvers.available_solvers:
         raise ConfigValueError("controller.solver",
@@ -313,4 +372,4 @@ def build_cbf_qp(p: CBFQPParams, ctx: ControllerContext) -> CBFQPController:
     return CBFQPController(ctx.n, ctx.nominal, ctx.q_center, ctx.b1, ctx.b2, ctx.tau_d, p.kp, p.kd,
                            p.nominal, p.alpha_v, p.alpha1, p.alpha2, p.rho, p.rho_l1, p.margin,
                            p.velocity_barrier, p.solver,
-                           qpsolvers.solve_qp)
+                           qpsolvers.solve_qp, **extra)
