@@ -26,6 +26,12 @@ Presets (documented in docs/compare.md):
     ctc          computed torque with the nominal model, kp = w^2, kd = 2 zeta w
     ctc_oracle   the same with the plant's exact model: an ORACLE, an upper bound only
     cbf_qp       the ctc preset's gains filtered by a CBF QP (docs/cbf_qp.md)
+    ctc_pid      computed torque with integral action: triple pole at w (kp = 3 w^2, kd = 3 w,
+                 ki = w^3), saturated to tau_d, conditional-integration anti-windup (docs/rivals.md)
+    mpc          linear MPC on the feedback-linearised arm, weights equivalent to kp = w^2, kd = 2 zeta w
+    cbf_robust   cbf_qp with a worst-case margin for a declared 25 % error of M_n^-1
+    cbf_lwnn     cbf_qp whose drift adds an online LWNN's learned correction
+    ppc          prescribed-performance control, funnels from the scenario's BLF barriers
 """
 
 from __future__ import annotations
@@ -131,6 +137,54 @@ register_preset("ctc_oracle", "computed torque with the plant's exact model: ORA
     _ctc("ctc_oracle"))
 register_preset("cbf_qp", "the ctc preset's gains filtered by a CBF QP (position, velocity and torque box; "
                           "docs/cbf_qp.md)")(_ctc("cbf_qp"))
+
+
+#: The model-error bound the cbf_robust preset declares (relative error of M_n^-1).
+ROBUST_MASS_ERROR = 0.25
+#: The ppc preset's funnels: from the BLF's k1, k2 at t = 0 to these fractions of them, at this rate.
+PPC_RHO_INF = (0.25, 0.5)
+PPC_RATE = 1.0  # 1/s
+
+
+@register_preset("ctc_pid", f"computed torque with integral action, triple pole at w = {PRESET_OMEGA:g} rad/s "
+                            "(kp = 3 w^2, kd = 3 w, ki = w^3), saturated to tau_d, conditional-integration "
+                            "anti-windup (docs/rivals.md)")
+def _ctc_pid(scn, res) -> dict:
+    w = PRESET_OMEGA
+    return {"kind": "ctc_pid", "kp": 3 * w * w, "kd": 3 * w, "ki": w ** 3}
+
+
+@register_preset("mpc", "linear MPC on the nominal model's feedback-linearised arm (5 stages of 80 ms), "
+                        "soft q/q' box, tau_d through M_n(q) (docs/rivals.md)")
+def _mpc(scn, res) -> dict:
+    return {"kind": "mpc"}
+
+
+@register_preset("cbf_robust", f"the cbf_qp preset with a worst-case margin for a declared "
+                               f"{100 * ROBUST_MASS_ERROR:g} % error of the nominal M^-1 (docs/rivals.md)")
+def _cbf_robust(scn, res) -> dict:
+    return {**_ctc("cbf_robust")(scn, res), "mass_error": ROBUST_MASS_ERROR}
+
+
+register_preset("cbf_lwnn", "the cbf_qp preset on the nominal drift plus an online LWNN's learned correction "
+                            "(docs/rivals.md)")(_ctc("cbf_lwnn"))
+
+
+@register_preset("ppc", f"prescribed-performance control: funnels from the scenario's BLF k1, k2 to "
+                        f"{PPC_RHO_INF[0]:g} k1, {PPC_RHO_INF[1]:g} k2 at {PPC_RATE:g} 1/s; gains from its "
+                        f"lambda1, lambda2 and the nominal M_ii(q0) (docs/rivals.md)")
+def _ppc(scn, res) -> dict:
+    base, _, _ = _blf_base("ppc", scn)
+    n = res.n
+    per = lambda v: np.broadcast_to(np.asarray(v, float), (n,))  # noqa: E731
+    k1, k2, lam1 = per(base["k1"]), per(base["k2"]), per(base["lambda1"])
+    m = np.asarray(_nominal_diag(res))
+    # T(x) ~ 2 x near 0: alpha1 ~ y_d' - (2 k1_ppc / rho1) e1 and tau ~ -(2 k2_ppc / rho2) e2, so the
+    # gains at t = 0 are the BLF's lambda1 (1/s) and M_ii lambda2 (N m s/rad).
+    return {"kind": "ppc", "rho1_0": list(map(float, k1)), "rho1_inf": list(map(float, PPC_RHO_INF[0] * k1)),
+            "l1": PPC_RATE, "rho2_0": list(map(float, k2)), "rho2_inf": list(map(float, PPC_RHO_INF[1] * k2)),
+            "l2": PPC_RATE, "k1": list(map(float, lam1 * k1 / 2)),
+            "k2": list(map(float, m * float(base["lambda2"]) * k2 / 2))}
 
 
 def _blf_base(name: str, scn) -> tuple[dict, dict, dict | None]:

@@ -222,8 +222,8 @@ class MPCController(Controller):
 
 class MPCParams(StrictModel):
     kind: Literal["mpc"] = "mpc"
-    horizon: int = Field(default=10, ge=1, le=100)  # stages N
-    stage: PositiveFloat = 0.04  # s, stage length T (a multiple of the control period)
+    horizon: int = Field(default=5, ge=1, le=100)  # stages N
+    stage: PositiveFloat = 0.08  # s, stage length T (a multiple of the control period)
     w_q: PosPerJoint = 1.0  # 1/rad^2, position tracking weight
     w_qd: PosPerJoint = 0.08  # s^2/rad^2, velocity tracking weight
     w_v: PosPerJoint = 0.0016  # s^4/rad^2, weight on v - y_d''
