@@ -154,7 +154,6 @@ class MPCController(Controller):
         np.take(yd_ddot, self._idx_a + o, axis=0, out=self._a.reshape(self.N, n))
 
     def compute(self, t, q, qd, ref: RefSample, tau) -> None:
-        n, nN = self.n, self.N * self.n
         np.subtract(q, ref.yd, out=self.e1)
         M = self.model.dynamics(q, qd, self._bias, self._passive)
         np.subtract(self._bias, self._passive, out=self._hn)

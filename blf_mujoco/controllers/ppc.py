@@ -33,7 +33,7 @@ from pydantic import Field
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.reference import RefSample
-from blf_mujoco.schema import PositiveFloat, PosPerJoint, StrictModel
+from blf_mujoco.schema import PosPerJoint, StrictModel
 
 
 class PPCController(Controller):
