@@ -41,7 +41,13 @@ def test_paper_example_over_the_sublevel_set_of_V0(paper):
     assert paper.V3_0 == pytest.approx(0.5 * math.log(0.25 / 0.16) + 0.5 * math.log(0.36 / 0.20))
     assert paper.nn_term_0 == pytest.approx(13 * 3 * 0.25 / 200)  # N (2n+1) n c_theta^2 / (2 eta)
     assert paper.c_half == pytest.approx(2 * 13 * 3 * 0.25 / 100)
-    V_bar = paper.V3_0 + paper.nn_term_0
+    # eps >= sup abs(f) - sup abs(f_hat) = 5.9 - 0.5 (1 + sqrt(2) 1.5) = 4.34 (f = -q' - 4.9 cos q, max at q = 0,
+    # q' = +-1): V_bar = c/2 + eps^2/(4 lambda) > V(0)
+    eps = 5.9 - 0.5 * (1 + math.sqrt(2) * 1.5)
+    assert paper.epsilon_lower == pytest.approx(eps, rel=1e-9) and paper.epsilon == paper.epsilon_lower >= 4.3
+    assert paper.sup_f == [pytest.approx(5.9)] and paper.epsilon_declared == 0.0
+    V_bar = paper.c_half + eps**2 / (4 * 2.0)
+    assert V_bar > paper.V3_0 + paper.nn_term_0
     assert paper.V_bar == pytest.approx(V_bar) and paper.rho == pytest.approx(math.sqrt(1 - math.exp(-2 * V_bar)))
     e1m, e2m = 0.5 * paper.rho, 0.6 * paper.rho
     q, qd, tau = (_cond(paper.sublevel, c) for c in ("q", "qd", "tau"))
@@ -60,6 +66,36 @@ def test_paper_example_over_the_sublevel_set_of_V0(paper):
     assert not paper.sublevel.holds() and not paper.literal.holds()
 
 
+def test_the_eps_bound_is_the_larger_of_declared_and_lower_bound(root):
+    big = _check(root, epsilon=6.0, samples=300)
+    assert big.epsilon == 6.0 and big.epsilon_lower == pytest.approx(4.339, abs=1e-3)
+    small = _check(root, epsilon=1.0, samples=300)
+    assert small.epsilon == small.epsilon_lower and small.epsilon_declared == 1.0
+    # a projection box that can represent f: no lower bound
+    wide = _check(root, overrides=["controller.approximator.c_theta=3.0"], samples=300)
+    assert wide.epsilon_lower == 0.0 and wide.epsilon_joint == [0.0]
+
+
+def test_sampled_data_gain_over_the_sublevel_set_matches_the_closed_form(paper):
+    from blf_mujoco.feasibility import bounds
+
+    # the brief's figure: xi' at e2 = 0.7 is 32 x its value at 0 (k2 = 0.8)
+    k2 = np.array([0.8])
+    assert (bounds.xi_gain(np.array([0.7]), k2) / bounds.xi_gain(np.array([0.0]), k2))[0] == pytest.approx(32.14, rel=1e-3)
+    # one joint, M = 1: omega = k3 sqrt(xi'(rho k2)) at e3 = 0, the worst point of the sub-level set
+    e2 = 0.6 * paper.rho
+    omega = 9.0 * math.sqrt((0.36 + e2**2) / (0.36 - e2**2) ** 2)
+    assert paper.omega_sub == pytest.approx(omega, rel=1e-9) and paper.omega_sub_e2 == [pytest.approx(e2)]
+    assert paper.xi_gain_ratio == pytest.approx((0.36 + e2**2) / (0.36 - e2**2) ** 2 * 0.36)
+    e1 = 0.5 * paper.rho
+    assert paper.omega12_sub == pytest.approx(math.sqrt(0.36 * (0.25 + e1**2) / (0.25 - e1**2) ** 2))
+    assert paper.e2_rate_sub == pytest.approx(5.0 + 0.5 * (0.36 + e2**2) / (0.36 - e2**2) ** 2)
+    sampled = {c.condition.split(" <=")[0]: c for c in paper.sampled}
+    assert sampled["omega_23 dt"].required == pytest.approx(omega * 1e-3) and sampled["omega_23 dt"].verdict == "fails"
+    assert paper.omega_dt == pytest.approx(0.015)  # at e = 0, as before: 15 rad/s x 1 ms
+    assert paper.verdict() == "fails" and not paper.holds()
+
+
 def test_suggestions_name_the_fixes_and_they_work(root, paper):
     text = "\n".join(paper.suggestions)
     assert "b2 >= k2 + A1 = 1.7" in text and "lambda1 <= (b2 - k2 - Y)/k1 = 0.6" in text
@@ -70,9 +106,12 @@ def test_suggestions_name_the_fixes_and_they_work(root, paper):
 
 
 def test_the_guarantee_can_hold_over_the_sublevel_set(root):
-    r = _check(root, overrides=["constraints.b2=2.0", "constraints.tau_d=30", "controller.approximator.c_theta=0.05",
-                                "controller.approximator.eta=10000.0"], samples=1000)
-    assert r.sublevel.holds() and not r.literal.holds()
+    # f = -q' - 4.9 cos q (up to 6.9 on b2 = 2) is within the box of c_theta = 2.5 (abs(f_hat) <= 7.8): eps >= 0 only; V(0) small
+    # (start on y_d), the sub-level set small enough for the sampled-data gains at 1 kHz.
+    r = _check(root, overrides=["constraints.b2=2.0", "constraints.tau_d=30", "controller.approximator.c_theta=2.5",
+                                "controller.approximator.eta=1e7", "initial.q=0.5", "initial.qd=0.0"], samples=1000)
+    assert r.epsilon_lower == 0.0
+    assert r.sublevel.holds() and not r.literal.holds() and r.holds() and r.verdict() == "holds"
     assert _cond(r.literal, "tau").verdict == "vacuous"
     assert "guarantee holds" in r.one_line()
 
@@ -89,8 +128,8 @@ def test_large_nn_terms_or_unbounded_nets_make_reading_b_vacuous(root):
 
 def test_no_nn_uses_sup_f_as_epsilon(root):
     r = _check(root, overrides=['controller.approximator={kind="none"}'], samples=2000)
-    # f = -q' - 4.9 cos q on |q| <= 1, |q'| <= 1: sup |f| = 5.9 at (0, 1) (sampled: just below)
-    assert 5.8 < r.epsilon <= 5.9 + 1e-9
+    # f = -q' - 4.9 cos q on |q| <= 1, |q'| <= 1: sup |f| = 5.9 at (0, 1) (a face centre of D)
+    assert r.epsilon == pytest.approx(5.9)
     assert r.V_bar == pytest.approx(r.epsilon**2 / (4 * 2.0))
 
 
@@ -109,6 +148,7 @@ def test_run_prints_the_verdict_first_unless_quiet(root, tmp_path, capsys):
     assert cli.main(args) == 0
     first = capsys.readouterr().out.splitlines()[0]
     assert first.startswith("feasibility (35): as written: q holds, q' fails, tau vacuous")
+    assert "(eps = 4.34)" in first and "sampled data fails" in first
     assert cli.main(args + ["--quiet"]) == 0
     assert capsys.readouterr().out == ""
 
@@ -124,6 +164,8 @@ def test_check_command_writes_json(root, tmp_path, capsys):
     d = json.loads(p.read_text())
     assert d["literal"]["conditions"][1]["required"] == pytest.approx(1.7)
     assert d["literal"]["Ar"] == [None]  # inf in JSON
+    assert d["epsilon_lower"] >= 4.3 and d["epsilon_declared"] == 0.0 and d["verdict"] == "fails"
+    assert [c["constraint"] for c in d["sampled"]] == ["dt"] * 3
 
 
 def test_samples_are_bounded_by_a_limit_and_by_the_memory_they_take(root, monkeypatch, capsys):
@@ -139,3 +181,32 @@ def test_samples_are_bounded_by_a_limit_and_by_the_memory_they_take(root, monkey
         _check(root)  # the default samples
     assert e.value.key == "--samples"
     assert _check(root, samples=3000).samples == 3000
+
+
+def test_a_heavier_last_link_gets_a_hint_naming_tau_d(tmp_path, capsys):
+    """A 4-joint URDF arm from ``init``, its last link then made 10x heavier (0.3 -> 3 kg): the reference
+    needs more torque than tau_d at the last joint (the run breaks down at 1.5 s), and check says so."""
+    def urdf(last):
+        masses, efforts, axes = [1.0, 0.8, 0.5, last], [40, 30, 20, 2.5], ["0 0 1", "0 1 0", "0 1 0", "0 1 0"]
+        links = "".join(f'''<link name="l{i + 1}"><inertial><origin xyz="0 0 0.1"/><mass value="{m}"/>
+          <inertia ixx="{0.01 * m:.4g}" iyy="{0.01 * m:.4g}" izz="{0.002 * m:.4g}" ixy="0" ixz="0" iyz="0"/>
+          </inertial></link>''' for i, m in enumerate(masses))
+        joints = "".join(f'''<joint name="j{i + 1}" type="revolute"><parent link="{"base" if i == 0 else f"l{i}"}"/>
+          <child link="l{i + 1}"/><origin xyz="0 0 {0.0 if i == 0 else 0.2}"/><axis xyz="{axes[i]}"/>
+          <limit lower="-2" upper="2" velocity="3" effort="{efforts[i]}"/><dynamics damping="0.05"/></joint>'''
+                         for i in range(4))
+        return f'<robot name="arm4"><link name="base"/>{links}{joints}</robot>'
+
+    arm = tmp_path / "arm4.urdf"
+    arm.write_text(urdf(0.3))
+    assert cli.main(["init", str(arm)]) == 0
+    path = tmp_path / "arm4_starter.toml"
+    path.write_text(capsys.readouterr().out)
+    light = feasibility.check(scenario.load(path), samples=200)
+    assert not any("the reference needs" in h for h in light.hints)
+    arm.write_text(urdf(3.0))  # the user's change: the scenario names the file, so the nominal model follows
+    heavy = feasibility.check(scenario.load(path), samples=200)
+    hint = [h for h in heavy.hints if h.startswith("j4: the reference needs")]
+    assert len(hint) == 1 and "above tau_d = 2.5" in hint[0] and "raise tau_d" in hint[0]
+    assert heavy.tau_ref[3] == pytest.approx(2.95, abs=0.05) and heavy.hints[0] == hint[0]
+    assert hint[0] in heavy.one_line() and "Hints (what is tight" in heavy.text()

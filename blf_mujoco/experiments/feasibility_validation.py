@@ -5,9 +5,11 @@ shipped scenario.
         [--out DIR] [--docs docs/feasibility.md] [--scenarios a,b]
 
 For each shipped scenario (blf_mujoco/scenarios/*.toml, BLF controller) and each seed 0..N-1, the
-initial state is drawn in the box D by the scenario's own generator (``initial.random =
-"feasible"``: uniform in D, redrawn until the initial errors are inside the barriers, the draw a
-function of ``scenario.seed`` alone), ``check`` gives its verdict for that state, and the same
+initial state is drawn inside D by the scenario's own generator (``initial.random =
+"around_reference"`` with spread_q = k1/2 and spread_qd = (k2 - lambda1 k1)/2 per joint, clipped to
+D, so that abs(e1(0)) <= k1/2 and abs(e2(0)) <= k2/2: inside the barriers; uniform draws in the
+whole box, ``"feasible"``, find no state inside the Panda's barriers in 10000 tries), ``check``
+gives its verdict for that state, and the same
 scenario runs for ``--t-end`` seconds through the batch machinery (:mod:`blf_mujoco.batch`, the
 runs in ``--out``). A run *breaches* when it violates the q or q' box, or stops before its horizon
 (a barrier breakdown, divergence, a failed run).
@@ -27,6 +29,8 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+
 from blf_mujoco import batch, feasibility, outputs, scenario
 from blf_mujoco.errors import ScenarioError
 from blf_mujoco.feasibility.conditions import initial_V3
@@ -34,6 +38,10 @@ from blf_mujoco.feasibility.conditions import initial_V3
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 BEGIN, END = "<!-- validation:begin -->", "<!-- validation:end -->"
 CHECK_SAMPLES = 300
+
+
+def _lit(v) -> str:
+    return "[" + ", ".join(repr(float(x)) for x in np.atleast_1d(v)) + "]"
 
 
 def _v3(report) -> float:
@@ -56,7 +64,14 @@ def _breach(result: dict) -> bool:
 def validate(name: str, draws: int, t_end: float, out: Path, workers: int) -> dict:
     """The confusion matrix of one scenario: verdict (holds / not) x run (breach / not)."""
     path = SCENARIOS / f"{name}.toml"
-    sets = ['initial.random="feasible"', f"sim.t_end={t_end}", f"metrics.settle_time={min(t_end / 2, 0.5)}"]
+    ctrl = scenario.resolve(scenario.load(path)).controller
+    k1, k2 = (np.broadcast_to(np.asarray(getattr(ctrl, k), float), (len(np.atleast_1d(ctrl.lambda1)),))
+              for k in ("k1", "k2"))
+    l1 = np.asarray(ctrl.lambda1, float)
+    # abs(e1(0)) <= k1/2 and abs(e2(0)) <= spread_qd + lambda1 spread_q = k2/2: inside the barriers
+    sq, sqd = k1 / 2, np.maximum(k2 - l1 * k1, 0.0) / 2
+    sets = ['initial.random="around_reference"', f"initial.spread_q={_lit(sq)}", f"initial.spread_qd={_lit(sqd)}",
+            f"sim.t_end={t_end}", f"metrics.settle_time={min(t_end / 2, 0.5)}"]
     shared = None  # the report standing for every draw with V(0) <= c/2 + eps^2/(4 lambda)
     verdicts: dict[int, str] = {}
     checked = 0
@@ -105,8 +120,9 @@ def table(results: list[dict], draws: int, t_end: float, wall: float, workers: i
     L = [BEGIN, "",
          f"Generated with `python -m blf_mujoco.experiments.feasibility_validation --draws {draws} --t-end {t_end:g} "
          f"--workers {workers} --docs docs/feasibility.md` ({wall / 60:.1f} min on {workers} cores): {draws} initial "
-         f"states per scenario drawn in D by the scenario's generator (`initial.random = \"feasible\"`, "
-         f"`scenario.seed` = 0..{draws - 1}), each run {t_end:g} s. *fails* is every verdict but holds "
+         f"states per scenario drawn in D by the scenario's generator (`initial.random = \"around_reference\"`, "
+         f"spread_q = k1/2, spread_qd = (k2 - lambda1 k1)/2, `scenario.seed` = 0..{draws - 1}), each run {t_end:g} s. "
+         "*fails* is every verdict but holds "
          "(fails, undecided, vacuous: counts in the last column); a breach is a q or q' violation or a run "
          "that stops before its horizon.", "",
          "| scenario | holds & no breach | holds & breach | fails & no breach | fails & breach | verdicts |",
@@ -128,7 +144,7 @@ def shipped() -> list[str]:
     out = []
     for p in sorted(SCENARIOS.glob("*.toml")):
         try:
-            if scenario.load(p).cfg.controller.kind == "blf":
+            if scenario.resolve(scenario.load(p)).controller.kind == "blf":
                 out.append(p.stem)
         except ScenarioError:
             continue
