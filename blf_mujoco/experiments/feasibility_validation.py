@@ -116,10 +116,11 @@ def validate(name: str, draws: int, t_end: float, out: Path, workers: int) -> di
     return {"scenario": name, "draws": len(rows), "matrix": m, "verdicts": kinds, "checked": checked}
 
 
-def table(results: list[dict], draws: int, t_end: float, wall: float, workers: int) -> str:
+def table(results: list[dict], draws: int, t_end: float, wall: float, workers: int, names: str | None = None) -> str:
+    only = f" --scenarios {names}" if names else ""
     L = [BEGIN, "",
          f"Generated with `python -m blf_mujoco.experiments.feasibility_validation --draws {draws} --t-end {t_end:g} "
-         f"--workers {workers} --docs docs/feasibility.md` ({wall / 60:.1f} min on {workers} cores): {draws} initial "
+         f"--workers {workers}{only} --docs docs/feasibility.md` ({wall / 60:.1f} min on {workers} cores): {draws} initial "
          f"states per scenario drawn in D by the scenario's generator (`initial.random = \"around_reference\"`, "
          f"spread_q = k1/2, spread_qd = (k2 - lambda1 k1)/2, `scenario.seed` = 0..{draws - 1}), each run {t_end:g} s. "
          "*fails* is every verdict but holds "
@@ -167,7 +168,7 @@ def main(argv=None) -> int:
         r = validate(name, a.draws, a.t_end, Path(a.out), a.workers)
         print(f"{name}: {r['matrix']} verdicts {r['verdicts']} ({r['checked']} checked in full)", flush=True)
         results.append(r)
-    text = table(results, a.draws, a.t_end, time.perf_counter() - t0, a.workers)
+    text = table(results, a.draws, a.t_end, time.perf_counter() - t0, a.workers, a.scenarios)
     print(text)
     if a.docs:
         page = Path(a.docs).read_text()
