@@ -88,10 +88,10 @@ def test_compare_tables_override_presets_or_add_entries(tmp_path, root):
                                          "soft": {"kind": "pd_gravity", "kp": 5.0, "kd": 1.0}})
     ents = {e.name: e for e in compare.entries(scn, ["pd", "blf_rbf", "soft", "blf_lwnn"])}
     assert ents["pd"].res.controller.kp == [50.0] and ents["pd"].res.controller.kd == [10.0]
-    a = ents["blf_rbf"].res.controller.approximator
-    assert a["kind"] == "rbf" and a["grid_points"] == 4 and a["c_w"] == 0.5  # the LWNN's c_theta kept
+    a = ents["blf_rbf"].res.controller.approximator  # validated once, held as its parameter model
+    assert a.kind == "rbf" and a.grid_points == 4 and a.c_w == 0.5  # the LWNN's c_theta kept
     assert ents["soft"].res.controller.kind == "pd_gravity"
-    assert ents["blf_lwnn"].res.controller.approximator["layout"] == "paper13"  # the scenario's own NN
+    assert ents["blf_lwnn"].res.controller.approximator.layout == "paper13"  # the scenario's own NN
 
 
 @pytest.mark.parametrize("table,names,key,text", [

@@ -127,9 +127,9 @@ def test_composite_rbf_learns_in_closed_loop():
 def test_blf_composite_preset():
     scn = scenario.load("panda_sine")
     e, = compare.entries(scn, ["blf_composite"])
-    a = e.res.controller.approximator
+    a = e.res.controller.model_dump()["approximator"]  # written back as the table given
     assert a["kind"] == "lwnn" and a["layout"] == "online"
     assert a["composite"] == {"gain": compare.COMPOSITE_GAIN, "bandwidth": compare.COMPOSITE_BANDWIDTH}
     scn = scenario.load("paper_one_link", ["sim.timestep=0.01"])  # dt = 10 ms: both are capped
     e, = compare.entries(scn, ["blf_composite"])
-    assert e.res.controller.approximator["composite"] == {"gain": pytest.approx(50.0), "bandwidth": pytest.approx(10.0)}
+    assert e.res.controller.model_dump()["approximator"]["composite"] == {"gain": pytest.approx(50.0), "bandwidth": pytest.approx(10.0)}
