@@ -39,6 +39,8 @@ from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
+from blf_mujoco import plugins as _plugins  # noqa: E402,F401  (Registry.lookup's resolver: plugins.ensure)
+
 if TYPE_CHECKING:  # pragma: no cover
     from blf_mujoco.runner import RunResult
 

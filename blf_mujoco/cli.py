@@ -37,6 +37,7 @@ import sys
 from pathlib import Path
 
 from blf_mujoco.errors import ScenarioError
+from blf_mujoco.outputs import refuse_empty_paths
 
 #: What ``blf-mujoco --help`` says first: what the tool is and what it does, in one paragraph.
 DESCRIPTION = (
@@ -125,14 +126,6 @@ def _plan(args, source: str, label: str, runs: list) -> None:
                                                  f"allowed without --yes: shorten the run, or pass --yes")
     if wall > runner.ANNOUNCE_WALL_S and not args.quiet:
         print(f"{label}: {what}: estimated wall time up to {runner.duration(wall)}", file=sys.stderr)
-
-
-def refuse_empty_paths(args, source: str, *flags: str) -> None:
-    """An output path given as "" would silently mean the default (or no video): refuse it, one line
-    naming the flag (``--out``, ``--json``, ``--video``, ``--docs``), before anything runs."""
-    for flag in flags:
-        if getattr(args, flag.lstrip("-").replace("-", "_"), None) == "":
-            raise ScenarioError(source, flag, "is empty: give a path, or leave the option out for its default")
 
 
 def _source(args) -> str:

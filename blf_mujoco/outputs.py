@@ -38,8 +38,6 @@ import uuid
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-import numpy as np
-
 from blf_mujoco.errors import ScenarioError
 
 _SPECIAL = ("/proc", "/sys", "/dev")
@@ -446,29 +444,9 @@ def check_output_file(path: Path, what: str, source: str, kind: str, inputs: Ite
     return path
 
 
-# ------------------------------------------------------------------------------------- a run's files
-def write_outputs(result, res, out_dir: Path, plots: bool = True) -> list[Path]:
-    """metrics.json, timeseries.npz (unless the series were streamed there), scenario.toml (resolved)
-    and the Fig. 1 panels, into ``out_dir`` (a staging folder: :class:`RunFolder`)."""
-    from blf_mujoco import metrics
-    from blf_mujoco.plugins import loaded_plugins
-    from blf_mujoco.scenario import needs_line, to_toml
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    p = out_dir / "timeseries.npz"
-    if not p.exists():
-        with atomic_path(p) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(fh, joint_names=np.array(res.joint_names), **dict(result.series))
-    written.append(p)
-    written.append(write_atomic(out_dir / "scenario.toml",
-                                f"# resolved from {res.scenario.source}\n" + needs_line(loaded_plugins())
-                                + to_toml(res.to_dict())))
-    if plots and res.cfg.output.plots:
-        from blf_mujoco import plots as plotting
-
-        written += plotting.fig1(result.preview, res, out_dir)
-    # last: a folder with metrics.json is a finished run
-    written.append(write_json(out_dir / "metrics.json", metrics.jsonable(result.metrics)))
-    return written
+def refuse_empty_paths(args, source: str, *flags: str) -> None:
+    """An output path given as "" would silently mean the default (or no video): refuse it, one line
+    naming the flag (``--out``, ``--json``, ``--video``, ``--docs``), before anything runs."""
+    for flag in flags:
+        if getattr(args, flag.lstrip("-").replace("-", "_"), None) == "":
+            raise ScenarioError(source, flag, "is empty: give a path, or leave the option out for its default")

@@ -39,7 +39,7 @@ from typing import Any, Literal
 from pydantic import create_model
 
 from blf_mujoco.errors import ConfigValueError, describe_exception
-from blf_mujoco.registry import HOMES, describe_value, registries, registry  # noqa: F401  (describe_value: build.py)
+from blf_mujoco.registry import HOMES, add_resolver, describe_value, registries, registry  # noqa: F401  (describe_value: build.py)
 
 #: The registries a plugin can extend (blf_mujoco.registry.HOMES): controllers, approximators,
 #: references, models and compare presets.
@@ -229,3 +229,6 @@ def ensure(name: str, kind: Any, key: str) -> None:
 def describe_kind(name: str, kind: str) -> str:
     """``'kind'``, with where it came from when it is not built in (:meth:`Registry.describe`)."""
     return registry(name).describe(kind)
+
+
+add_resolver(ensure)  # every Registry.lookup makes entry points and module:factory kinds known first

@@ -35,6 +35,17 @@ HOMES = {
     "presets": "blf_mujoco.presets",
 }
 _ALL: dict[str, Registry] = {}
+#: What :meth:`Registry.lookup` asks first to make a key known (an installed package's entry point,
+#: a ``module:factory`` kind): each ``resolve(registry_name, key, field)`` in turn.
+#: :mod:`blf_mujoco.plugins` adds its ``ensure`` when it is imported (``blf_mujoco/__init__.py``
+#: imports it), so that this module stays below the plugin machinery it serves.
+_RESOLVERS: list[Callable[[str, Any, str], None]] = []
+
+
+def add_resolver(resolve: Callable[[str, Any, str], None]) -> None:
+    """Have :meth:`Registry.lookup` call ``resolve(registry_name, key, field)`` before it looks."""
+    if resolve not in _RESOLVERS:
+        _RESOLVERS.append(resolve)
 
 
 class Registry(Generic[E]):
@@ -120,11 +131,10 @@ class Registry(Generic[E]):
 
     def lookup(self, key: Any, field: str) -> E:
         """The entry for a key a scenario (or a command) gave in ``field``: installed packages' entry
-        points and ``module:factory`` kinds are tried first (:func:`blf_mujoco.plugins.ensure`);
-        an unknown key is one line on ``field``."""
-        from blf_mujoco import plugins
-
-        plugins.ensure(self.name, key, field)
+        points and ``module:factory`` kinds are tried first (the resolvers: :func:`add_resolver`,
+        :func:`blf_mujoco.plugins.ensure`); an unknown key is one line on ``field``."""
+        for resolve in _RESOLVERS:
+            resolve(self.name, key, field)
         if not isinstance(key, str) or key not in self._entries:
             raise ConfigValueError(field, f"unknown {self.noun} {key!r}; known: {self.known()}")
         return self._entries[key]

@@ -26,7 +26,7 @@ import numpy as np
 
 from blf_mujoco import loop, metrics
 from blf_mujoco.build import Setup, build
-from blf_mujoco.outputs import RunFolder, write_outputs
+from blf_mujoco.outputs import RunFolder, atomic_path, write_atomic, write_json
 from blf_mujoco.recording import DiskSink, Layout, Observer, Recorder
 from blf_mujoco.scenario import Resolved, Scenario, resolve
 
@@ -260,3 +260,30 @@ def run_scenario(scn: Scenario, out_dir: Path | None, progress=None) -> tuple[Re
         return ()
 
     return res, execute(setup, out_dir, progress, observers)
+
+
+# ------------------------------------------------------------------------------------- a run's files
+def write_outputs(result, res, out_dir: Path, plots: bool = True) -> list[Path]:
+    """metrics.json, timeseries.npz (unless the series were streamed there), scenario.toml (resolved)
+    and the Fig. 1 panels, into ``out_dir`` (a staging folder: :class:`RunFolder`)."""
+    from blf_mujoco.plugins import loaded_plugins
+    from blf_mujoco.scenario import needs_line, to_toml
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    p = out_dir / "timeseries.npz"
+    if not p.exists():
+        with atomic_path(p) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, joint_names=np.array(res.joint_names), **dict(result.series))
+    written.append(p)
+    written.append(write_atomic(out_dir / "scenario.toml",
+                                f"# resolved from {res.scenario.source}\n" + needs_line(loaded_plugins())
+                                + to_toml(res.to_dict())))
+    if plots and res.cfg.output.plots:
+        from blf_mujoco import plots as plotting  # matplotlib only when there are plots
+
+        written += plotting.fig1(result.preview, res, out_dir)
+    # last: a folder with metrics.json is a finished run
+    written.append(write_json(out_dir / "metrics.json", metrics.jsonable(result.metrics)))
+    return written

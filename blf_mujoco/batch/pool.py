@@ -9,17 +9,30 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 from blf_mujoco import outputs
 from blf_mujoco.batch.points import _remove_stale_temps
 from blf_mujoco.errors import ScenarioError
 
-if TYPE_CHECKING:
-    from blf_mujoco.batch.stream import Batch, _InOrder
+
+class Batch(Protocol):
+    """What an executor needs of the batch it runs (:class:`blf_mujoco.batch.stream.Batch`, which
+    imports this module, not the other way round): submit a point, its row, a failed point's row."""
+
+    make_row: Callable[[Any, dict], dict]
+
+    def submit(self, ex: Any, item: tuple) -> Any: ...
+    def failed(self, item: tuple, reason: str, detail: str | None = None) -> dict: ...
+
+
+class _InOrder(Protocol):
+    """Where an executor puts each point's row by the point's index (``batch.stream._InOrder``)."""
+
+    def put(self, index: int, row: dict | None) -> None: ...
 
 #: Seconds to wait for a Dask scheduler before giving up (``--address``).
 DASK_CONNECT_TIMEOUT_S = 5.0

@@ -15,7 +15,7 @@ from blf_mujoco.benchmark.suite import DEFAULT_LEVEL, SUITE_FORMAT, BenchmarkCfg
 from blf_mujoco.benchmark.tables import _f
 
 if TYPE_CHECKING:
-    from blf_mujoco.benchmark.runs import Cell
+    from blf_mujoco.benchmark.suite import Cell
 
 
 def versions() -> dict[str, str]:

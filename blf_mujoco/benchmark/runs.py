@@ -8,7 +8,6 @@ import json
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,26 +15,12 @@ import numpy as np
 from blf_mujoco import batch, outputs, presets, sweep
 from blf_mujoco.benchmark.page import markdown
 from blf_mujoco.benchmark.plots import _figures
-from blf_mujoco.benchmark.suite import DEFAULT_LEVEL, BenchmarkCfg, load, shipped_suites
+from blf_mujoco.benchmark.suite import DEFAULT_LEVEL, BenchmarkCfg, Cell, load, shipped_suites
 from blf_mujoco.benchmark.tables import _write_cells, cell_table
 from blf_mujoco.errors import ConfigValueError, ScenarioError
 
 
 # ------------------------------------------------------------------------------------ planning
-@dataclass
-class Cell:
-    """One (condition, arm): its overrides (binding included), whether its world is random, the
-    seeds it runs, and how close its reference comes to each bound."""
-
-    condition: str
-    arm: str
-    arm_file: Path
-    overrides: list[str]
-    random: bool
-    seeds: range
-    activity: dict[str, float] = field(default_factory=dict)
-
-
 def is_random(res) -> bool:
     """Whether a resolved scenario draws anything from its seed: an initial state, a plant
     perturbation, sensor noise or white-noise disturbances (else every seed is the same run)."""
@@ -264,9 +249,8 @@ def add_parser(sub, parents) -> None:
 def cmd_benchmark(args) -> int:
     command = "blf-mujoco " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith(
         ("blf-mujoco", "__main__.py")) else f"blf-mujoco benchmark {args.suite}"
-    from blf_mujoco.cli import refuse_empty_paths
 
-    refuse_empty_paths(args, str(args.suite), "--out", "--docs")
+    outputs.refuse_empty_paths(args, str(args.suite), "--out", "--docs")
     out = Path(args.out) if args.out is not None else None
     s = run_benchmark(args.suite, out, executor=args.executor, workers=args.workers, address=args.address,
                       progress=not args.quiet, command=command, docs=Path(args.docs) if args.docs is not None else None,

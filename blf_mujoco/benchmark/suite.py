@@ -3,6 +3,7 @@ scenario file."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,6 +43,20 @@ class BenchmarkCfg(StrictModel):
 
 class BenchmarkFile(StrictModel):
     benchmark: BenchmarkCfg
+
+
+@dataclass
+class Cell:
+    """One (condition, arm): its overrides (binding included), whether its world is random, the
+    seeds it runs, and how close its reference comes to each bound."""
+
+    condition: str
+    arm: str
+    arm_file: Path
+    overrides: list[str]
+    random: bool
+    seeds: range
+    activity: dict[str, float] = field(default_factory=dict)
 
 
 def locate(name_or_path: str | Path) -> Path:

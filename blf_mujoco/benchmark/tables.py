@@ -14,7 +14,7 @@ from blf_mujoco import batch, outputs, stats
 from blf_mujoco.benchmark.suite import BenchmarkCfg
 
 if TYPE_CHECKING:
-    from blf_mujoco.benchmark.runs import Cell
+    from blf_mujoco.benchmark.suite import Cell
 
 
 # ------------------------------------------------------------------------------------- tables
