@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from blf_mujoco import outputs, plots, runner, scenario
+from blf_mujoco.approximators import as_table
 from blf_mujoco.scenario import SCENARIOS_DIR
 
 SCENARIOS = ["paper_one_link", "paper_one_link_corrected"]
@@ -203,7 +204,7 @@ def arms_page(docs: Path) -> Path:
         f_per = " → ".join(f"{_agg(v):.2f}" for v in m["rms_f_tilde_by_period"])
         ablation = (f"{_agg(m0['rms_e1']):.4f}" if m0["status"] == "ok"
                     else f"{m0['status']}: {m0['stop_reason'] or m0['breakdown_reason']}".replace("|", "\\|"))
-        layout = res.controller.approximator.get("layout", "grid")
+        layout = as_table(res.controller.approximator).get("layout", "grid")
         lines.append(f"| `{name}` | {res.n} | {m['status']} | {viol} | {margins} | {e_per} | {f_per} | "
                      f"{layout} | {m['neurons']} | {ablation} |")
     def count(pred) -> str:

@@ -8,6 +8,7 @@ from blf_mujoco.approximators.registry import (
     ApproximatorContext,
     ApproximatorTable,
     approximator_kinds,
+    as_table,
     get_approximator,
     register_approximator,
 )
@@ -19,6 +20,7 @@ __all__ = [
     "ApproximatorTable",
     "LocallyWeightedNN",
     "approximator_kinds",
+    "as_table",
     "get_approximator",
     "register_approximator",
 ]

@@ -29,11 +29,12 @@ class ApproximatorContext:
 #: :data:`APPROXIMATORS` when the scenario is loaded, and then held as its parameter model). It is
 #: written out as the table that was given (the keys set, not the defaults), so that a resolved
 #: scenario.toml reads back to the same approximator.
-def _as_table(value: dict[str, Any] | StrictModel) -> dict[str, Any]:
+def as_table(value: dict[str, Any] | StrictModel) -> dict[str, Any]:
+    """An :data:`ApproximatorTable` as the table that was given (keys set, defaults left out)."""
     return value if isinstance(value, dict) else value.model_dump(mode="python", exclude_unset=True)
 
 
-ApproximatorTable = Annotated[dict[str, Any] | StrictModel, PlainSerializer(_as_table, return_type=dict)]
+ApproximatorTable = Annotated[dict[str, Any] | StrictModel, PlainSerializer(as_table, return_type=dict)]
 
 
 @dataclass(frozen=True)

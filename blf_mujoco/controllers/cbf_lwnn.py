@@ -23,11 +23,12 @@ regressors are those of X_k while eps_k is the error of step k-1: a lag of one c
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
+from blf_mujoco.approximators import ApproximatorTable, as_table
 from blf_mujoco.controllers.base import ControllerContext, register_controller
 from blf_mujoco.controllers.cbf_qp import CBFQPController, CBFQPParams, build_filter
 from blf_mujoco.errors import ConfigValueError
@@ -92,7 +93,7 @@ class CBFLWNNParams(CBFQPParams):
 
     kind: Literal["cbf_lwnn"] = "cbf_lwnn"
     bandwidth: PositiveFloat = 50.0  # rad/s, the prediction-error filter
-    approximator: dict[str, Any] = Field(default_factory=lambda: dict(DEFAULT_APPROXIMATOR))
+    approximator: ApproximatorTable = Field(default_factory=lambda: dict(DEFAULT_APPROXIMATOR))
 
 
 @register_controller("cbf_lwnn", CBFLWNNParams,
@@ -104,7 +105,7 @@ def build_cbf_lwnn(p: CBFLWNNParams, ctx: ControllerContext) -> CBFQPController:
     if p.bandwidth * ctx.dt > 1.0:
         raise ConfigValueError("controller.bandwidth", f"bandwidth * dt = {p.bandwidth * ctx.dt:.3g} must be at "
                                                        f"most 1 (a filter slower than the control period)")
-    if p.approximator.get("composite") is not None:
+    if as_table(p.approximator).get("composite") is not None:
         raise ConfigValueError("controller.approximator.composite", "cbf_lwnn learns from its own prediction "
                                                                     "error: composite adaptation is not used")
     approx = build_approximator(p.approximator, ctx)
