@@ -264,7 +264,7 @@ def write_page(path: Path, lines: list[str]) -> Path:
 # ---------------------------------------------------------------------------------- models page
 def models_page(docs: Path) -> Path:
     """docs/models.md: every registered model, its size, and the inertia plausibility report."""
-    from blf_mujoco import arms, robots
+    from blf_mujoco import arms
 
     lines = [
         "# Models",
@@ -287,12 +287,13 @@ def models_page(docs: Path) -> Path:
         "",
         "## Robots from example-robot-data",
         "",
-        "Built at load time from the installed package (`blf_mujoco/robots.py`); no mesh is copied into",
-        "this repository. The steps, for each URDF:",
+        "Built at load time from the installed package by the importer that reads any arm file",
+        "(`blf_mujoco/arms/importer.py`; `panda`, `xarm7`, `ur5`: the rows of the table `SHIPPED` in",
+        "`blf_mujoco/arms/erd.py`); no mesh is copied into this repository. The steps, for each URDF:",
         "",
         "1. resolve `package://example-robot-data/...` mesh paths to the installed files;",
         "2. remove the gripper (Panda: both finger links, their prismatic joints and the `<mimic>` that",
-        "   couples them), leaving exactly the arm joints;",
+        "   couples them; `erd_*`: the joints off the chain are welded), leaving exactly the arm joints;",
         "3. drop visual meshes MuJoCo cannot read (COLLADA `.dae`); the STL collision meshes stay as geoms",
         "   and draw every link;",
         "4. compile with MuJoCo's URDF extension (`strippath=false`, `discardvisual=false`,",
@@ -313,7 +314,7 @@ def models_page(docs: Path) -> Path:
     ]
     failures = 0
     for name, m in compiled.items():
-        for r in robots.inertia_report(m):
+        for r in arms.inertia_report(m):
             if r["issues"]:
                 failures += 1
                 moments = ", ".join(f"{x:.4g}" for x in r["principal"])

@@ -1,4 +1,4 @@
-"""blf_mujoco.arm_import: arms from any MJCF or URDF file, and every fixed-base arm of example-robot-data."""
+"""blf_mujoco.arms.importer (and arms.erd): arms from any MJCF or URDF file, and every fixed-base arm of example-robot-data."""
 
 import shutil
 import struct
@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import arm_import, arms, robots
+from blf_mujoco import arms
 
-ERD = arm_import.erd_arms()
+ERD = arms.erd_arms()
 
 
 def _write_stl(path, scale=0.03):
@@ -114,7 +114,7 @@ def _steps_quietly(model, seconds=1.0):
 
 
 def test_menagerie_style_mjcf(toy):
-    spec, lim, report = arm_import.load_arm(toy, joints=["j1", "j2", "j3"])
+    spec, lim, report = arms.load_arm(toy, joints=["j1", "j2", "j3"])
     model = arms.compile_plant(spec, np.array([5.0, 4.0, 3.0]))
     assert arms.check_arm(model) == ["j1", "j2", "j3"]
     assert [model.actuator(i).name for i in range(3)] == ["j1_motor", "j2_motor", "j3_motor"]
@@ -143,11 +143,11 @@ def test_menagerie_style_mjcf(toy):
     assert "fingers (joint)" in text and "split" in text and "grip_pos" in text and "a1_frc" in text
     assert ".dae" in text  # the cosmetic COLLADA mesh was dropped
     _steps_quietly(model)
-    assert robots.inertia_report(arms.compile_nominal(spec.copy()))
+    assert arms.inertia_report(arms.compile_nominal(spec.copy()))
 
 
 def test_default_joints_are_every_hinge_and_slide(toy):
-    spec, lim, report = arm_import.load_arm(toy)
+    spec, lim, report = arms.load_arm(toy)
     model = arms.compile_plant(spec, np.ones(5))
     assert arms.check_arm(model) == ["j1", "j2", "j3", "finger_left", "finger_right"]
     assert model.neq == 0 and "fingers (joint)" in "\n".join(report)
@@ -156,7 +156,7 @@ def test_default_joints_are_every_hinge_and_slide(toy):
 
 
 def test_locked_joints_place_their_bodies_at_the_value(toy):
-    spec, _, report = arm_import.load_arm(toy, joints=["j1", "j2"], lock={"j3": 0.5, "finger_left": 0.03})
+    spec, _, report = arms.load_arm(toy, joints=["j1", "j2"], lock={"j3": 0.5, "finger_left": 0.03})
     model = spec.compile()
     assert arms.check_arm(model) == ["j1", "j2"]
     assert "j3=0.5" in "\n".join(report) and "finger_left=0.03" in "\n".join(report)
@@ -186,7 +186,7 @@ def test_home_defaults_to_zero_clamped(tmp_path):
       <geom type="capsule" size="0.02" fromto="0 0 0 0 0 0.3" mass="1"/>
       <body name="b" pos="0 0 0.3"><joint name="q2" type="slide" axis="0 0 1" range="-0.1 0.1"/>
       <geom type="box" size="0.02 0.02 0.02" mass="0.2"/></body></body></worldbody></mujoco>""")
-    spec, lim, report = arm_import.load_arm(path)
+    spec, lim, report = arms.load_arm(path)
     model = arms.compile_plant(spec, np.ones(2))
     np.testing.assert_allclose(model.key("home").qpos, [np.radians(20), 0.0])
     np.testing.assert_allclose(lim.q_hi, [np.radians(60), 0.1])
@@ -211,7 +211,7 @@ def test_urdf_with_package_paths_against_its_own_folder(tmp_path):
       <joint name="elbow" type="continuous"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.2"/>
         <axis xyz="0 1 0"/><limit velocity="4" effort="20"/><dynamics damping="0.1" friction="0.5"/></joint>
     </robot>""")
-    spec, lim, report = arm_import.load_arm(pkg / "urdf" / "arm.urdf")
+    spec, lim, report = arms.load_arm(pkg / "urdf" / "arm.urdf")
     model = arms.compile_plant(spec, np.array([1.0, 1.0]))
     assert arms.check_arm(model) == ["shoulder", "elbow"]
     assert model.nmesh == 1 and model.ngeom == 4 + 1  # 2 visual + 2 collision STL geoms, the floor
@@ -225,7 +225,7 @@ def test_urdf_with_package_paths_against_its_own_folder(tmp_path):
 
 def test_erd_panda_urdf_with_a_locked_gripper():
     path, chain = ERD["panda"]
-    spec, lim, report = arm_import.load_arm(path, chain, lock={"panda_finger_joint1": 0.02})
+    spec, lim, report = arms.load_arm(path, chain, lock={"panda_finger_joint1": 0.02})
     model = arms.compile_plant(spec, np.full(7, 10.0))
     assert arms.check_arm(model) == chain
     assert model.neq == 0 and "panda_finger_joint1=0.02" in "\n".join(report)
@@ -234,8 +234,8 @@ def test_erd_panda_urdf_with_a_locked_gripper():
     np.testing.assert_allclose(np.linalg.norm(left - hand), np.hypot(0.02, 0.0584), atol=1e-4)
     np.testing.assert_allclose(lim.tau_max, [87, 87, 87, 87, 12, 12, 12])
     np.testing.assert_allclose(lim.qd_max[:4], 2.175)
-    # the same dynamics as robots.build_spec("panda") (which drops the fingers instead)
-    ref = arms.compile_plant(robots.build_spec("panda"), np.full(7, 10.0))
+    # the same dynamics as the shipped panda (which drops the fingers instead)
+    ref = arms.compile_plant(arms.get_model("panda").builder(), np.full(7, 10.0))
     np.testing.assert_allclose(model.body_mass[1:9], ref.body_mass[1:9])
     fingers = model.body("panda_leftfinger").id, model.body("panda_rightfinger").id
     assert model.body_mass.sum() - ref.body_mass.sum() == pytest.approx(model.body_mass[list(fingers)].sum())
@@ -253,12 +253,12 @@ def test_erd_arms_found():
 @pytest.mark.parametrize("name", sorted(ERD))
 def test_every_erd_arm_imports(name):
     path, chain = ERD[name]
-    spec, lim, report = arm_import.load_arm(path, chain)
+    spec, lim, report = arms.load_arm(path, chain)
     model = arms.compile_plant(spec, np.full(len(chain), 5.0))
     assert arms.check_arm(model) == chain
     assert model.neq == 0 and model.key("home").id >= 0 and len(lim.tau_max) == len(chain)
     _steps_quietly(model)
-    report_i = robots.inertia_report(model)
+    report_i = arms.inertia_report(model)
     assert report_i and all(r["mass"] > 0 and len(r["principal"]) == 3 for r in report_i)
 
 
@@ -267,7 +267,7 @@ def test_every_erd_arm_imports(name):
 
 def _one_line_error(match, *args, **kwargs):
     with pytest.raises(ValueError, match=match) as info:
-        arm_import.load_arm(*args, **kwargs)
+        arms.load_arm(*args, **kwargs)
     assert "\n" not in str(info.value)
     return str(info.value)
 
@@ -309,18 +309,19 @@ def test_erd_urdf_copied_next_to_its_meshes_resolves(tmp_path):
     """A package:// URDF outside the package still finds example-robot-data's meshes."""
     path, chain = ERD["ur5_robot"]
     shutil.copy(path, tmp_path / "ur5.urdf")
-    spec, _, _ = arm_import.load_arm(tmp_path / "ur5.urdf", chain)
+    spec, _, _ = arms.load_arm(tmp_path / "ur5.urdf", chain)
     assert spec.compile().nmesh > 0
 
 
 @pytest.mark.parametrize("erd,name", [("xarm7", "xarm7"), ("ur5_robot", "ur5")])
-def test_same_dynamics_as_robots_build_spec(erd, name):
-    """The importer's spec gives the M(q) and bias forces of the hand-built robots.build_spec.
-    (Panda differs on purpose: the importer welds the fingers to the hand, robots.py drops them.)"""
+def test_same_dynamics_as_the_shipped_arm(erd, name):
+    """The importer's spec of the URDF's own chain gives the M(q) and bias forces of the shipped arm
+    (arms.erd.SHIPPED; Panda differs on purpose: the default import welds the fingers to the hand,
+    the shipped row drops them)."""
     path, chain = ERD[erd]
-    spec, _, _ = arm_import.load_arm(path, chain)
+    spec, _, _ = arms.load_arm(path, chain)
     a = arms.compile_nominal(spec)
-    b = arms.compile_nominal(robots.build_spec(name))
+    b = arms.compile_nominal(arms.get_model(name).builder())
     rng = np.random.default_rng(0)
     da, db = mujoco.MjData(a), mujoco.MjData(b)
     for _ in range(3):
@@ -336,7 +337,7 @@ def test_same_dynamics_as_robots_build_spec(erd, name):
 
 
 def test_mass_scaling_reaches_geom_derived_inertias(toy):
-    spec, _, report = arm_import.load_arm(toy, joints=["j1", "j2", "j3"])
+    spec, _, report = arms.load_arm(toy, joints=["j1", "j2", "j3"])
     m1 = arms.compile_nominal(spec.copy(), 1.0)
     m2 = arms.compile_nominal(spec.copy(), 2.0)
     assert m1.body_mass.sum() == pytest.approx(3.4)
@@ -346,7 +347,7 @@ def test_mass_scaling_reaches_geom_derived_inertias(toy):
 
 
 def test_contacts_on_keeps_collisions(toy):
-    spec, _, _ = arm_import.load_arm(toy, joints=["j1", "j2", "j3"], contacts=True)
+    spec, _, _ = arms.load_arm(toy, joints=["j1", "j2", "j3"], contacts=True)
     model = arms.compile_plant(spec, np.ones(3))
     assert not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert model.geom_contype.any() and model.geom("floor").contype == 1
@@ -354,13 +355,13 @@ def test_contacts_on_keeps_collisions(toy):
 
 
 def test_registry_builders(toy):
-    spec = arm_import.build_erd("ur5_robot", armature=0.01)
+    spec = arms.build_erd("ur5_robot", armature=0.01)
     assert arms.check_arm(spec.compile()) == ERD["ur5_robot"][1]
     np.testing.assert_allclose(spec.compile().dof_armature, 0.01)
-    assert arm_import.erd_limits("ur5_robot")["effort"].tolist() == [150, 150, 150, 28, 28, 28]
-    p = arm_import.FileArmParams(file=str(toy), joints=["j1", "j2"], lock={"j3": 0.3})
-    assert arms.check_arm(arm_import.build_file_arm(p).compile()) == ["j1", "j2"]
-    np.testing.assert_allclose(arm_import.file_arm_limits(p)["effort"], [30.0, 20.0])
+    assert arms.erd_limits("ur5_robot")["effort"].tolist() == [150, 150, 150, 28, 28, 28]
+    p = arms.FileArmParams(file=str(toy), joints=["j1", "j2"], lock={"j3": 0.3})
+    assert arms.check_arm(arms.build_file_arm(p).compile()) == ["j1", "j2"]
+    np.testing.assert_allclose(arms.file_arm_limits(p)["effort"], [30.0, 20.0])
 
 
 # ---- numbers that are not finite, mimic joints, inverted limits, locks outside the range -------------
@@ -426,7 +427,7 @@ def test_an_inverted_urdf_limit_names_the_joint(tmp_path):
     path = _urdf(tmp_path, j2_limit='lower="1.5" upper="-1.5"')
     _one_line_error(r"^arm\.urdf: joint 'j2': its URDF <limit> is inverted: lower = 1\.5 > upper = -1\.5$", path)
     _one_line_error(r"inverted", path, joints=["j1"], lock={"j2": 0.0})
-    _, lim, report = arm_import.load_arm(path, joints=["j1", "j3"])  # a removed joint's limits do not matter
+    _, lim, report = arms.load_arm(path, joints=["j1", "j3"])  # a removed joint's limits do not matter
     np.testing.assert_allclose(lim.q_hi, [1.5, 1.5])
     # an MJCF range likewise (MuJoCo would ignore it: "no position range" later)
     inv = tmp_path / "inv.xml"
@@ -436,33 +437,33 @@ def test_an_inverted_urdf_limit_names_the_joint(tmp_path):
     _write_stl(tmp_path / "assets" / "link.stl")
     _one_line_error(r"^inv\.xml: joint 'j2': its range is inverted: 1\.5 > -1\.5$", inv, joints=["j1", "j2"])
     # lower = upper stays "no range" (MuJoCo ignores it too), reported
-    _, lim, report = arm_import.load_arm(_urdf(tmp_path, j2_limit='lower="0" upper="0"'))
+    _, lim, report = arms.load_arm(_urdf(tmp_path, j2_limit='lower="0" upper="0"'))
     assert np.isnan(lim.q_lo[1]) and any("lower >= upper made unlimited: j2" in r for r in report)
 
 
 def test_a_mimic_joint_is_welded_by_default_and_refused_as_actuated(tmp_path):
     path = _urdf(tmp_path, j3_extra='<mimic joint="j2" multiplier="1" offset="0"/>')
-    spec, _, report = arm_import.load_arm(path)
+    spec, _, report = arms.load_arm(path)
     assert arms.check_arm(spec.compile()) == ["j1", "j2"]
     text = "\n".join(report)
     assert "removed <mimic> couplings: j3 (mimics j2)" in text and "j3 (hinge)" in text
     err = _one_line_error(r"^arm\.urdf: joint 'j3': mimics 'j2' \(URDF <mimic>\): it cannot be actuated on its own",
                           path, joints=["j1", "j2", "j3"])
     assert "lock it" in err
-    spec, _, _ = arm_import.load_arm(path, joints=["j1", "j2"], lock={"j3": 0.2})  # locking it is fine
+    spec, _, _ = arms.load_arm(path, joints=["j1", "j2"], lock={"j3": 0.2})  # locking it is fine
     assert arms.check_arm(spec.compile()) == ["j1", "j2"]
 
 
 def test_a_lock_outside_the_joint_range_is_refused(toy):
-    with pytest.raises(arm_import.ArmFileError, match=r"^toy\.xml: lock 'j3': 5 rad is outside the joint's range "
+    with pytest.raises(arms.ArmFileError, match=r"^toy\.xml: lock 'j3': 5 rad is outside the joint's range "
                                                       r"\[-2, 2\] rad$") as e:
-        arm_import.load_arm(toy, joints=["j1", "j2"], lock={"j3": 5.0})
+        arms.load_arm(toy, joints=["j1", "j2"], lock={"j3": 5.0})
     assert e.value.param == "lock.j3"
-    with pytest.raises(arm_import.ArmFileError, match=r"lock 'finger_left': 0\.5 m is outside the joint's range \[0, 0\.04\] m"):
-        arm_import.load_arm(toy, joints=["j1", "j2"], lock={"finger_left": 0.5})
-    with pytest.raises(arm_import.ArmFileError, match=r"lock 'j3': nan is not finite"):
-        arm_import.load_arm(toy, joints=["j1", "j2"], lock={"j3": float("nan")})
-    arm_import.load_arm(toy, joints=["j1", "j2"], lock={"j3": 2.0})  # the end of the range is inside
+    with pytest.raises(arms.ArmFileError, match=r"lock 'finger_left': 0\.5 m is outside the joint's range \[0, 0\.04\] m"):
+        arms.load_arm(toy, joints=["j1", "j2"], lock={"finger_left": 0.5})
+    with pytest.raises(arms.ArmFileError, match=r"lock 'j3': nan is not finite"):
+        arms.load_arm(toy, joints=["j1", "j2"], lock={"j3": float("nan")})
+    arms.load_arm(toy, joints=["j1", "j2"], lock={"j3": 2.0})  # the end of the range is inside
 
 
 def test_the_file_arm_builder_names_the_params_key(toy):
@@ -471,7 +472,7 @@ def test_the_file_arm_builder_names_the_params_key(toy):
     for params, key in [({"joints": ["j1", "nope"]}, "model.params.joints"),
                         ({"joints": ["j1", "j2"], "lock": {"j3": 9.0}}, "model.params.lock.j3"),
                         ({"joints": ["j1", "j2"], "file": "missing.xml"}, "model.params.file")]:
-        p = arm_import.FileArmParams(**{"file": str(toy), **params})
+        p = arms.FileArmParams(**{"file": str(toy), **params})
         with pytest.raises(ConfigValueError) as e:
-            arm_import.build_file_arm(p)
+            arms.build_file_arm(p)
         assert e.value.key == key and "\n" not in e.value.message

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from blf_mujoco import arms, robots, runner, scenario
+from blf_mujoco import arms, runner, scenario
 from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.plant import Plant
 
@@ -14,7 +14,7 @@ def test_robot_models_have_exactly_the_arm(name, n):
     model = arms.compile_plant(arms.get_model(name).builder(), np.arange(1.0, n + 1))
     assert model.nq == model.nv == model.nu == n
     assert model.neq == 0  # the fingers' mimic equality went with the fingers
-    assert [model.joint(i).name for i in range(n)] == list(robots.ROBOTS[name].arm_joints)
+    assert [model.joint(i).name for i in range(n)] == list(arms.shipped_arms()[name].joints)
     np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], np.arange(1.0, n + 1))
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert (model.dof_frictionloss == 0).all()
@@ -23,14 +23,14 @@ def test_robot_models_have_exactly_the_arm(name, n):
 
 
 def test_inertia_report_flags_the_ur5_wrists():
-    report = robots.inertia_report(arms.compile_nominal(arms.get_model("ur5").builder()))
+    report = arms.inertia_report(arms.compile_nominal(arms.get_model("ur5").builder()))
     flagged = {r["body"] for r in report if r["issues"]}
     assert {"wrist_1_link", "wrist_2_link", "wrist_3_link"} <= flagged
     assert "upper_arm_link" not in flagged
 
 
 def test_inertia_report_passes_a_uniform_rod():
-    report = robots.inertia_report(arms.compile_nominal(arms.get_model("two_link").builder()))
+    report = arms.inertia_report(arms.compile_nominal(arms.get_model("two_link").builder()))
     assert report and not any(r["issues"] for r in report)
 
 

@@ -1,10 +1,20 @@
 """``[constraints] from_model``: the constraint box from the model's own limits."""
 
+import xml.etree.ElementTree as ET
+
 import numpy as np
 import pytest
 
-from blf_mujoco import robots, runner, scenario
+from blf_mujoco import arms, runner, scenario
 from blf_mujoco.errors import ScenarioError
+
+
+def _urdf_limits(name):
+    """The shipped arm's URDF <limit> of each of its joints, read here without the importer."""
+    arm = arms.shipped_arms()[name]
+    root = ET.parse(arms.erd.package_root() / arm.urdf).getroot()
+    limit = {j.get("name"): j.find("limit") for j in root.findall("joint")}
+    return {k: np.array([float(limit[j].get(k)) for j in arm.joints]) for k in ("lower", "upper", "velocity", "effort")}
 
 
 def _resolve(name, overrides):
@@ -12,7 +22,7 @@ def _resolve(name, overrides):
 
 
 def test_bounds_are_fractions_of_the_urdf_limits_and_explicit_values_override():
-    lim = robots.urdf_limits("panda")
+    lim = _urdf_limits("panda")
     res = _resolve("panda_sine", ['constraints={from_model={position=0.8, velocity=0.5, torque=0.9}}'])
     np.testing.assert_allclose(res.q_center, 0.5 * (lim["lower"] + lim["upper"]))
     np.testing.assert_allclose(res.b1, 0.8 * 0.5 * (lim["upper"] - lim["lower"]))
