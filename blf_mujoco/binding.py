@@ -100,7 +100,7 @@ def payload_offset(res) -> list[float]:
     payload sits (a payload at the body's origin would sit on the joint axis)."""
     from blf_mujoco import arms
 
-    model = arms.compile_nominal(res.build_spec())
+    model = arms.nominal_model(res.cfg.model.name, res.model_params)
     return [float(v) for v in model.body_ipos[model.nbody - 1]]
 
 

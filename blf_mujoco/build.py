@@ -158,13 +158,18 @@ def build(res: Resolved) -> Setup:
             injection.apply_plant_error(spec, cfg.plant, drawn)
             return arms.compile_plant(spec, res.tau_d, cfg.sim.timestep, cfg.sim.integrator)
 
+        centry = controllers.get_controller(res.controller.kind)
         try:
-            plant = Plant(plant_model())
+            plant_mj = plant_model()
+            # Only an oracle controller gets the plant's exact model: a copy of the plant's own
+            # compilation (mj_copyModel: the same numbers, its own memory), taken before any step.
+            oracle_mj = copy.copy(plant_mj) if centry.oracle else None
+            plant = Plant(plant_mj)
         except ValueError as exc:  # MuJoCo refused the plant's model (e.g. a mass below mjMINVAL)
             key = "plant.mass_scale" if drawn["mass_scale"] != 1.0 else "plant"
             raise ConfigValueError(key, f"MuJoCo cannot compile the plant's model: {exc}") from None
-        try:
-            nominal = NominalModel(arms.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
+        try:  # compiled once per model, parameters and mass scale (phase 2's probe is the scale-1 one)
+            nominal = NominalModel(arms.nominal_model(cfg.model.name, res.model_params, cfg.nominal.mass_scale))
         except ValueError as exc:
             raise ConfigValueError("nominal.mass_scale", f"MuJoCo cannot compile the nominal model: {exc}") from None
         reference = build_reference(res.reference, n)
@@ -172,9 +177,7 @@ def build(res: Resolved) -> Setup:
             problems = reference.check(cfg.sim.t_end, res.q_center, res.b1, res.b2)
             if problems:
                 raise ConfigValueError(*problems[0])
-        centry = controllers.get_controller(res.controller.kind)
-        # Only an oracle controller gets the plant's exact model, compiled from the same spec.
-        oracle = NominalModel(plant_model()) if centry.oracle else None
+        oracle = NominalModel(oracle_mj) if oracle_mj is not None else None
         # The box as read-only copies: a controller cannot change the constraints that are scored.
         ctx = ControllerContext(n=n, dt=dt, nominal=nominal, reference=reference,
                                 q_center=_frozen(res.q_center), b1=_frozen(res.b1), b2=_frozen(res.b2),

@@ -241,6 +241,27 @@ def test_erd_panda_urdf_with_a_locked_gripper():
     assert model.body_mass.sum() - ref.body_mass.sum() == pytest.approx(model.body_mass[list(fingers)].sum())
 
 
+def test_a_load_is_cached_per_file_stamp_and_arguments(toy):
+    """load_arm hands out copies; the same file and arguments import once; an edited file (another
+    size or modification time) is imported again."""
+    a, lim_a, rep_a = arms.load_arm(toy, joints=["j1", "j2", "j3"])
+    a.joint("j1").damping = [9.0, 0.0, 0.0]
+    lim_a.tau_max[:] = -1.0
+    rep_a.append("mine")
+    b, lim_b, rep_b = arms.load_arm(toy, joints=["j1", "j2", "j3"])
+    assert b.joint("j1").damping[0] != 9.0 and (lim_b.tau_max != -1.0).all() and "mine" not in rep_b
+    text = toy.read_text()
+    toy.write_text(text.replace('name="j2"', 'name="elbow"').replace('joint="j2"', 'joint="elbow"'))
+    c, _, _ = arms.load_arm(toy)
+    assert "elbow" in [j.name for j in c.joints]
+
+
+def test_drop_links_is_checked(toy, tmp_path):
+    path, _ = ERD["ur5_robot"]
+    _one_line_error(r"^ur5_robot\.urdf: links to drop not in the file: nope", path, drop_links=["nope"])
+    _one_line_error(r"^toy\.xml: drop_links applies to URDF files only", toy, drop_links=["link1"])
+
+
 def test_erd_arms_found():
     assert {"panda", "xarm7", "ur5_robot", "ur10_robot", "kinova", "z1"} <= set(ERD)
     assert ERD["z1"][1] == [f"joint{i}" for i in range(1, 7)]  # jointGripper left out

@@ -34,6 +34,60 @@ def test_inertia_report_passes_a_uniform_rod():
     assert report and not any(r["issues"] for r in report)
 
 
+def test_the_shipped_arms_are_rows_over_the_importer():
+    """Panda, xArm7 and UR5 are data (arms.erd.SHIPPED) loaded by the importer: its report says
+    what it did, the Panda's fingers are dropped (not welded), and the home keyframe is q = 0."""
+    assert list(arms.shipped_arms()) == ["panda", "xarm7", "ur5"]
+    spec, lim, report = arms.shipped_arms()["panda"].load()
+    text = "\n".join(report)
+    assert "dropped 2 link(s) with their 2 joint(s): panda_leftfinger, panda_rightfinger" in text
+    assert "home keyframe: q = 0, 0, 0, 0, 0, 0, 0 (given)" in text
+    model = spec.compile()
+    assert model.key("home").qpos.tolist() == [0.0] * 7 and model.njnt == 7
+    assert not {"panda_leftfinger", "panda_rightfinger"} & {model.body(i).name for i in range(model.nbody)}
+    np.testing.assert_allclose(lim.tau_max, [87, 87, 87, 87, 12, 12, 12])
+    assert [model.actuator(i).name for i in range(7)] == [f"panda_joint{i}_motor" for i in range(1, 8)]
+
+
+def _counting(monkeypatch, module, name, counts):
+    real = getattr(module, name)
+
+    def wrapped(*args, **kwargs):
+        counts[name] = counts.get(name, 0) + 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, wrapped)
+
+
+def test_one_run_compiles_the_model_once_per_role_and_reads_the_limits_once(monkeypatch):
+    """Phase 2's probe is the nominal model (mass scale 1), the oracle a copy of the plant: one
+    import of the URDF, one nominal and one plant compilation per run; a second run of the same
+    model compiles its plant only."""
+    from blf_mujoco.arms import compile as arms_compile
+    from blf_mujoco.arms import importer
+
+    arms.clear_caches()
+    counts = {}
+    _counting(monkeypatch, importer, "_load_arm", counts)
+    _counting(monkeypatch, arms_compile, "compile_nominal", counts)
+    _counting(monkeypatch, arms, "compile_plant", counts)
+    over = ["sim.t_end=0.01", 'controller={kind="ctc_oracle", kp=100.0, kd=20.0}']
+    res, r = runner.run_scenario(scenario.load("ur5_sine", over), None)
+    assert r.status == "ok" and counts == {"_load_arm": 1, "compile_nominal": 1, "compile_plant": 1}
+    runner.run_scenario(scenario.load("ur5_sine", over + ["nominal.mass_scale=1.2"]), None)
+    assert counts == {"_load_arm": 1, "compile_nominal": 2, "compile_plant": 2}  # the scaled nominal: new
+    runner.run_scenario(scenario.load("ur5_sine", over), None)
+    assert counts == {"_load_arm": 1, "compile_nominal": 2, "compile_plant": 3}
+    a, b = arms.nominal_model("ur5"), arms.nominal_model("ur5")
+    assert a is not b and a.body_mass.ctypes.data != b.body_mass.ctypes.data  # copies, each its own memory
+    np.testing.assert_array_equal(a.body_inertia, b.body_inertia)
+    entry = arms.get_model("ur5")
+    lim = arms.model_limits(entry, entry.params(), a)
+    lim["effort"][:] = 0.0  # the caller's own arrays: the cache keeps its values
+    assert arms.model_limits(entry, entry.params(), a)["effort"].tolist() == [150, 150, 150, 28, 28, 28]
+    assert counts["_load_arm"] == 1
+
+
 @pytest.mark.parametrize("n", range(1, 8))
 def test_serial_arm_any_n_steps_one_second_without_warning(n):
     entry = arms.get_model("serial_arm")

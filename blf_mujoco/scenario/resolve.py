@@ -55,7 +55,8 @@ class Resolved:
 def resolve(scn: Scenario) -> Resolved:
     """Bind the scenario to its model (phase 2): n, per-joint broadcasting, initial state in the box."""
     try:
-        probe = arms.compile_nominal(arms.get_model(scn.cfg.model.name).builder(scn.model_params))
+        # compiled once per model and parameters (arms.nominal_model): the run's nominal model is a copy
+        probe = arms.nominal_model(scn.cfg.model.name, scn.model_params)
         joint_names = arms.check_arm(probe)
         n = len(joint_names)
         cfg = broadcast_per_joint(scn.cfg, n, "")
