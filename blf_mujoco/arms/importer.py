@@ -33,9 +33,10 @@ torque motor per joint with gear 1, in joint order):
    added when the file has none (:func:`blf_mujoco.arms.scene.add_scene`, placed by ``scene`` or
    else from the arm, :func:`~blf_mujoco.arms.scene.auto_view`); RK4 becomes Euler (the plant
    does not support RK4); URDFs get timestep 1 ms and Euler.
-6. Every body's compiled mass and inertia is written into the spec as an explicit inertial (also
-   those MuJoCo derives from geoms), so :func:`~blf_mujoco.arms.compile.scale_masses` (``[nominal] mass_scale``)
-   scales all of them.
+6. The mass and inertia MuJoCo derives from a body's geoms is written into the spec as an
+   explicit inertial, so :func:`~blf_mujoco.arms.compile.scale_masses` (``[nominal]
+   mass_scale``) scales every body; an inertial the file states is kept as stated (a URDF's full
+   inertia matrix too, so the shipped arms scale exactly as the URDF's numbers do).
 7. Every keyframe is restricted to the chosen joints (qpos, qvel; ctrl and act cleared); a ``home``
    keyframe is kept: the file's ``home``, else its first keyframe, else q = 0 clamped into the
    joint ranges.

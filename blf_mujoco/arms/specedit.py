@@ -93,15 +93,18 @@ def by_id(elements, count: int, path: Path, kind: str) -> list:
 
 
 def explicit_inertias(spec: mujoco.MjSpec, model: mujoco.MjModel, path: Path) -> int:
-    """Write every body's compiled mass and inertia into the spec (geom-derived ones included), so
-    that :func:`blf_mujoco.arms.compile.scale_masses` scales all of them. Returns how many were derived from geoms."""
+    """Write the compiled mass and inertia of every body whose inertia MuJoCo derives from its geoms
+    into the spec as an explicit inertial, so that :func:`blf_mujoco.arms.compile.scale_masses`
+    scales all of them; a body whose inertial the file states keeps it as stated (a URDF's full
+    inertia matrix included). Returns how many were derived from geoms."""
+    from_geoms = spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE
     bodies = by_id(spec.bodies, model.nbody, path, "body")
     derived = 0
     for b in range(1, model.nbody):
         body = bodies[b]
-        if model.body_mass[b] <= 0:
+        if model.body_mass[b] <= 0 or (body.explicitinertial and not from_geoms):
             continue
-        derived += not body.explicitinertial
+        derived += 1
         body.mass = float(model.body_mass[b])
         body.ipos = model.body_ipos[b].copy()
         body.iquat = model.body_iquat[b].copy()
@@ -111,4 +114,3 @@ def explicit_inertias(spec: mujoco.MjSpec, model: mujoco.MjModel, path: Path) ->
         body.explicitinertial = True
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     return derived
-
