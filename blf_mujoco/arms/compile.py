@@ -36,8 +36,6 @@ INTEGRATORS = tuple(_INTEGRATORS)
 #: nominal_model's cache: (ModelEntry.key, mass scale) -> compiled model; the oldest goes first
 _NOMINAL: dict[tuple, mujoco.MjModel] = {}
 _NOMINAL_SIZE = 16
-#: How many models nominal_model compiled (not served from the cache) since the process started.
-compiled_count = {"nominal": 0}
 
 
 def _apply_sim_options(spec: mujoco.MjSpec, timestep: float | None, integrator: str | None) -> None:
@@ -100,7 +98,6 @@ def nominal_model(name: str, params: StrictModel | None = None, mass_scale: floa
     model = _NOMINAL.get(key)
     if model is None:
         model = compile_nominal(entry.builder(params), mass_scale)
-        compiled_count["nominal"] += 1
         if len(_NOMINAL) >= _NOMINAL_SIZE:
             _NOMINAL.pop(next(iter(_NOMINAL)))
         _NOMINAL[key] = model

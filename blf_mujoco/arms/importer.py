@@ -97,6 +97,7 @@ class ArmLimits:
         """The ``{"lower", "upper", "velocity", "effort"}`` dict of :class:`arms.ModelEntry` limits."""
         return {"lower": self.q_lo, "upper": self.q_hi, "velocity": self.qd_max, "effort": self.tau_max}
 
+
 #: load_arm's cache: key -> (spec, limits, report); the oldest goes first when it is full
 _LOADED: dict[tuple, tuple[mujoco.MjSpec, ArmLimits, list[str]]] = {}
 _LOADED_SIZE = 32

@@ -169,7 +169,7 @@ def prepare_urdf(path: Path, report: list[str], drop_links: Sequence[str] = ()
             if link.get("name") in drop:
                 root.remove(link)
         gone = [j for j in root.findall("joint")
-                if j.find("child").get("link") in drop or j.find("parent").get("link") in drop]
+                if {el.get("link") for el in (j.find("child"), j.find("parent")) if el is not None} & drop]
         for joint in gone:
             root.remove(joint)
         report.append(f"dropped {len(drop)} link(s) with their {len(gone)} joint(s): {', '.join(sorted(drop))}")
