@@ -21,7 +21,7 @@ Layout (one module per concept):
     models        MJCF model registry (files in ``models/``), specs compiled for plant and nominal model
     plant         the MuJoCo plant wrapper (the only place that reads ground truth) and the
                   controller's own nominal model
-    reference     reference kinds (a registry), evaluated in blocks
+    references    reference kinds (a registry), evaluated in blocks; built from a ReferenceContext
     injection     disturbances, sensor noise, model error, payload events
     constraints   box constraints in the sign rule g(x) <= 0, violation counts and margins
     approximators function approximators for f (the locally weighted NN of sect. 3.2)

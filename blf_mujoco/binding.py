@@ -63,7 +63,8 @@ def torque_profile(res, payload: float | None = None, t_end: float | None = None
     tau = M(y_d) y_d'' + bias(y_d, y_d') - passive(y_d, y_d'), sampled at :data:`TORQUE_RATE`
     (``payload``: kg on the last body, instead of the scenario's)."""
     from blf_mujoco import arms, injection
-    from blf_mujoco.reference import build_reference
+    from blf_mujoco.build import reference_context
+    from blf_mujoco.references import build_reference
 
     cfg = res.cfg
     if payload is not None:  # at the last body's centre of mass (the scenario's own offset otherwise)
@@ -79,7 +80,7 @@ def torque_profile(res, payload: float | None = None, t_end: float | None = None
     injection.apply_plant_error(spec, plant_cfg, drawn)
     model = arms.compile_plant(spec, res.tau_d)
     data = mujoco.MjData(model)
-    ref = build_reference(res.reference, res.n)
+    ref = build_reference(res.reference, reference_context(res))
     horizon = cfg.sim.t_end if t_end is None else t_end
     k = max(2, int(math.ceil(horizon * TORQUE_RATE)))
     dt = horizon / (k - 1)
@@ -107,9 +108,10 @@ def payload_offset(res) -> list[float]:
 def activity(res) -> dict[str, float]:
     """How close the reference comes to each bound, joints pooled: peak abs(y_d - q_center) / b1,
     abs(y_d') / b2 and the exact-model computed torque / tau_d (1: on the bound)."""
-    from blf_mujoco.reference import build_reference
+    from blf_mujoco.build import reference_context
+    from blf_mujoco.references import build_reference
 
-    ref = build_reference(res.reference, res.n)
+    ref = build_reference(res.reference, reference_context(res))
     k = max(2, int(math.ceil(res.cfg.sim.t_end * TORQUE_RATE)))
     dt = res.cfg.sim.t_end / (k - 1)
     blocks = [np.zeros((k, res.n)) for _ in range(3)]

@@ -20,7 +20,7 @@ from blf_mujoco.errors import BarrierBreach, ConfigValueError, OutsideDomain
 from blf_mujoco.loop import LOOP_SIGNALS, readonly
 from blf_mujoco.plant import NominalModel, Plant
 from blf_mujoco.recording import COUNTERS
-from blf_mujoco.reference import Reference, RefSample, build_reference
+from blf_mujoco.references import Reference, ReferenceContext, RefSample, build_reference
 from blf_mujoco.scenario import Resolved
 
 
@@ -139,6 +139,15 @@ def check_controller(controller: Controller, n: int, kind: str) -> None:
                                    f"expected widths > 0, one or {n} (one per joint)")
 
 
+def reference_context(res: Resolved, model=None) -> ReferenceContext:
+    """What the reference builder of ``res`` gets: its joints, control period (s), ``initial.q``
+    (rad) and model: ``model`` where the caller compiled it already (:func:`build` passes the
+    nominal model), else the nominal compile of the scenario's model, made when a kind first reads
+    it (a sinusoid never does) and kept."""
+    return ReferenceContext(res.n, res.control_dt, res.q0, model=model,
+                            compile_model=lambda: arms.compile_nominal(res.build_spec(), res.cfg.nominal.mass_scale))
+
+
 def build(res: Resolved) -> Setup:
     """Compile plant and nominal model, draw what is random, build reference and controller, reset
     them at t = 0.
@@ -167,7 +176,8 @@ def build(res: Resolved) -> Setup:
             nominal = NominalModel(arms.compile_nominal(res.build_spec(), cfg.nominal.mass_scale))
         except ValueError as exc:
             raise ConfigValueError("nominal.mass_scale", f"MuJoCo cannot compile the nominal model: {exc}") from None
-        reference = build_reference(res.reference, n)
+        # the scenario's model once: the nominal compile above (a cartesian kind's IK runs on it)
+        reference = build_reference(res.reference, reference_context(res, nominal.model))
         if cfg.constraints.reference_inside:  # y_d inside the box (else: an infeasible reference, on purpose)
             problems = reference.check(cfg.sim.t_end, res.q_center, res.b1, res.b2)
             if problems:

@@ -52,7 +52,7 @@ with warnings.catch_warnings():
 from blf_mujoco import loop, runner, scenario
 from blf_mujoco.errors import BarrierBreach
 from blf_mujoco.plant import Plant
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 
 #: Observation keys, in order.
 OBSERVATIONS = ("q", "qd", "yd", "yd_dot", "yd_ddot", "t")

@@ -43,7 +43,7 @@ from gymnasium import spaces
 from blf_mujoco import loop, runner, scenario
 from blf_mujoco.envs import ActionControl, EpisodeResults
 from blf_mujoco.errors import BarrierBreach, ConfigValueError, ScenarioError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 
 __all__ = ["ENV_ID", "INFO_KEYS", "OBSERVATIONS", "ControllerPolicy", "ScenarioEnv"]
 

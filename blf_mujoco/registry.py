@@ -30,7 +30,7 @@ E = TypeVar("E")
 HOMES = {
     "controllers": "blf_mujoco.controllers",
     "approximators": "blf_mujoco.approximators",
-    "references": "blf_mujoco.reference",
+    "references": "blf_mujoco.references",
     "models": "blf_mujoco.arms",
     "presets": "blf_mujoco.presets",
 }

@@ -30,7 +30,7 @@ from __future__ import annotations
 import datetime
 import math
 import re
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
@@ -199,6 +199,9 @@ def any_int_keys(model_cls: type[BaseModel], prefix: str = "") -> frozenset[str]
 
 class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, validate_default=True, allow_inf_nan=False)
+    #: Keys a table of this model no longer takes -> the rule that replaced them: such a key is still
+    #: an unknown key (:func:`validate_table`), its one line saying the rule.
+    retired_keys: ClassVar[dict[str, str]] = {}
 
     @field_validator("*", mode="after")
     @classmethod
@@ -310,6 +313,9 @@ def validate_table(model_cls: type[StrictModel], table: Any, prefix: str) -> Str
         return model_cls.model_validate(table)
     except ValidationError as exc:
         key, msg = _format_pydantic_errors(exc.errors(), prefix)
+        if msg == "unknown key":  # a key the model no longer takes: its own rule, in the same line
+            rule = model_cls.retired_keys.get(key[len(prefix) + 1:] if prefix else key)
+            msg = f"unknown key: {rule}" if rule else msg
         raise ConfigValueError(key, msg) from None
     except RecursionError:  # check_values bounds the nesting: this is a safety net
         raise ConfigValueError(prefix, TOO_DEEP) from None

@@ -7,7 +7,7 @@ import pytest
 from blf_mujoco import arms, controllers, runner, scenario
 from blf_mujoco.controllers.base import register_controller
 from blf_mujoco.plant import NominalModel, Plant
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import StrictModel
 
 

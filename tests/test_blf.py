@@ -8,7 +8,7 @@ from blf_mujoco.approximators.zero import Zero
 from blf_mujoco.controllers.blf import BLFController
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.plant import NominalModel
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 
 GAINS = dict(lambda1=[2.0], lambda2=5.0, lambda3=7.0, k1=[0.5], k2=[0.6], k3=[9.0])
 

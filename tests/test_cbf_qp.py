@@ -12,7 +12,7 @@ import blf_mujoco
 import blf_mujoco.controllers.cbf_qp  # noqa: F401  (registers the kind until controllers/__init__ does)
 from blf_mujoco import runner, scenario
 from blf_mujoco.errors import ScenarioError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 
 pytest.importorskip("qpsolvers")
 pytest.importorskip("daqp")

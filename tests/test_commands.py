@@ -11,7 +11,7 @@ import re
 
 import pytest
 
-from blf_mujoco import approximators, arms, cli, controllers, presets, reference, reproduce, scenario
+from blf_mujoco import approximators, arms, cli, controllers, presets, references, reproduce, scenario
 
 PAPER = scenario.SCENARIOS_DIR / "paper_one_link.toml"
 
@@ -45,7 +45,7 @@ def test_list_names_everything_registered_and_shipped(capsys):
         "models": arms.model_names(),
         "controllers": controllers.controller_kinds(),
         "approximators": approximators.approximator_kinds(),
-        "references": reference.reference_kinds(),
+        "references": references.reference_kinds(),
         "presets": presets.PRESETS.kinds(),
         "scenarios": [s for s in shipped if not s.startswith("sweeps/")],
         "sweeps": [s for s in shipped if s.startswith("sweeps/")],

@@ -10,7 +10,7 @@ import pytest
 
 from blf_mujoco import runner, scenario
 from blf_mujoco.errors import ScenarioError
-from blf_mujoco.reference import Reference, reference_kinds, register_reference
+from blf_mujoco.references import Reference, reference_kinds, register_reference
 from blf_mujoco.schema import PerJoint, StrictModel
 
 _TIMING = {"wall_time_s", "realtime_factor", "engine", "nn_time_share"}
@@ -135,7 +135,7 @@ class _Chirp(Reference):
 
 if "test_chirp" not in reference_kinds():
     register_reference("test_chirp", _ChirpCfg, "test only: a linear chirp")(
-        lambda p, n: _Chirp(p.amplitude, p.rate))
+        lambda p, ctx: _Chirp(p.amplitude, p.rate))
 
 
 def test_a_reference_kind_registered_outside_the_loop_runs_compiled():

@@ -215,7 +215,7 @@ def test_systemexit_from_a_plugin_outside_compute_is_one_line(tmp_path, capsys):
     plugin = tmp_path / "exiting_reference.py"
     plugin.write_text("""from typing import Literal
 
-from blf_mujoco.reference import Sinusoid, register_reference
+from blf_mujoco.references import Sinusoid, register_reference
 from blf_mujoco.schema import StrictModel
 
 
@@ -229,8 +229,8 @@ class Exiting(Sinusoid):
 
 
 @register_reference("exiting_reference", P, "a sinusoid whose fill ends the interpreter")
-def build(p, n):
-    return Exiting([0.1] * n, [1.0] * n, [0.0] * n, [0.0] * n)
+def build(p, ctx):
+    return Exiting([0.1] * ctx.n, [1.0] * ctx.n, [0.0] * ctx.n, [0.0] * ctx.n)
 """)
     code, out, err = _cli(capsys, "run", "paper_one_link", "--plugin", str(plugin), "--set",
                           'reference={kind="exiting_reference"}', *SHORT, "--out", str(tmp_path / "run"), "--quiet")
@@ -253,7 +253,7 @@ from typing import Literal
 
 from blf_mujoco.approximators import register_approximator
 from blf_mujoco.arms import register_model
-from blf_mujoco.reference import register_reference
+from blf_mujoco.references import register_reference
 from blf_mujoco.schema import StrictModel
 
 
@@ -271,7 +271,7 @@ def build_approximator(p, ctx):
 
 
 @register_reference("{name}_reference", R, "returns {value}")
-def build_reference(p, n):
+def build_reference(p, ctx):
     return {value}
 
 

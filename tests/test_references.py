@@ -1,4 +1,4 @@
-"""The reference kinds multisine, waypoints and table (blf_mujoco/reference.py): analytic
+"""The reference kinds multisine, waypoints and table (blf_mujoco/references/): analytic
 derivatives consistent with y_d, block evaluation equal to single instants, their shape checks
 as one-key errors, the box check, and both engines bit for bit on each kind."""
 
@@ -8,8 +8,9 @@ from test_engines import assert_same_run
 
 from blf_mujoco import runner, scenario
 from blf_mujoco.errors import ConfigValueError, ScenarioError
-from blf_mujoco.reference import (
+from blf_mujoco.references import (
     Multisine,
+    ReferenceContext,
     RefSample,
     Sinusoid,
     Table,
@@ -25,7 +26,7 @@ TABLE = scenario.SCENARIOS_DIR / "data" / "two_link_table.csv"
 
 def _ref(table: dict, n: int):
     p = validate_table(get_reference(table["kind"]).params, table, "reference")
-    return build_reference(broadcast_per_joint(p, n, "reference"), n)
+    return build_reference(broadcast_per_joint(p, n, "reference"), ReferenceContext(n, 1e-3))
 
 
 MULTI = {"kind": "multisine", "offset": [0.1, -0.2, 0.0],
@@ -304,7 +305,7 @@ def test_ruckig_waypoints_errors_name_their_key(extra, key):
 
 
 def test_a_table_or_a_ruckig_trajectory_beyond_the_memory_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
-    from blf_mujoco import reference, resources
+    from blf_mujoco import references, resources
 
     t = np.linspace(0.0, 10.0, 2001)
     q = np.stack([0.1 * np.sin(t), 0.1 * np.cos(t)], axis=1)
@@ -314,10 +315,10 @@ def test_a_table_or_a_ruckig_trajectory_beyond_the_memory_limit_is_refused_befor
     np.savez_compressed(npz, t=t, q=q)
     table = Table(t, q)
     held = sum(v.nbytes for v in (table.t, table.q, table.coef, table._h))
-    assert held <= reference.spline_bytes(len(t), 2)  # the spline's own arrays, with its solve's
-    spline = reference.spline_bytes(len(t), 2)
+    assert held <= references.spline_bytes(len(t), 2)  # the spline's own arrays, with its solve's
+    spline = references.spline_bytes(len(t), 2)
     arrays = t.nbytes + q.nbytes
-    assert 2 * arrays < spline < reference.CSV_BYTES_PER_BYTE * csv.stat().st_size
+    assert 2 * arrays < spline < references.CSV_BYTES_PER_BYTE * csv.stat().st_size
     for file, limit, text in ((csv, 15 * csv.stat().st_size, "of text"),  # parsing the CSV
                               (npz, 2 * arrays - 1, "of arrays"),  # loading the NPZ (uncompressed)
                               (npz, spline - 1, "a spline through the 2001 rows")):  # then the spline
@@ -338,9 +339,9 @@ def test_a_table_or_a_ruckig_trajectory_beyond_the_memory_limit_is_refused_befor
 # --------------------------------------------------------------- the box check: closed form, every segment
 def _sampled(ref, t_end, q_center, b1, b2):
     """The old check: y_d sampled every 1 ms (what a segment shorter than that hid from)."""
-    from blf_mujoco.reference import CHECK_DT, _reference_check
+    from blf_mujoco.references.checks import CHECK_DT, sampled_check
 
-    return _reference_check(ref, t_end, q_center, b1, b2, CHECK_DT)
+    return sampled_check(ref, t_end, q_center, b1, b2, CHECK_DT)
 
 
 def test_a_waypoint_segment_shorter_than_the_sampling_step_is_checked_in_closed_form():
@@ -395,7 +396,7 @@ def test_table_splines_are_checked_in_closed_form(tmp_path):
 
 
 def test_cubic_range_is_the_exact_min_and_max():
-    from blf_mujoco.reference import cubic_range
+    from blf_mujoco.references import cubic_range
 
     rng = np.random.default_rng(3)
     c = rng.normal(size=(4, 50, 2))

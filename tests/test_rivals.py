@@ -77,7 +77,7 @@ def test_cbf_robust_rows_hold_for_every_declared_model_error():
     setup = build(compare.entries(compare.load("two_link_sine", ["sim.engine=python"]), ["cbf_robust"])[0].res)
     c = setup.controller
     q, qd = np.array([1.0, -0.9]), np.array([1.5, -1.5])
-    from blf_mujoco.reference import RefSample
+    from blf_mujoco.references import RefSample
 
     ref = RefSample(2)
     tau = np.zeros(2)

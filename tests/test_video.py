@@ -182,7 +182,7 @@ def test_mujoco_gl_that_cannot_render_offscreen_is_refused(monkeypatch):
 def test_the_video_samples_the_runs_reference_not_a_second_one(root, monkeypatch, tmp_path):
     """The recorder takes ``setup.reference`` (no second build: a second IK solve for a cartesian
     reference); no GL backend is needed to check it."""
-    from blf_mujoco import reference
+    from blf_mujoco import references
     from blf_mujoco.video import recorder
 
     setup = runner.build(scenario.resolve(scenario.load("paper_one_link", ["video.enabled=true"])))
@@ -196,7 +196,7 @@ def test_the_video_samples_the_runs_reference_not_a_second_one(root, monkeypatch
 
     monkeypatch.setattr(recorder, "FrameRenderer", Fake)
     monkeypatch.setattr(recorder, "Mp4Writer", Fake)
-    monkeypatch.setattr(reference, "build_reference", lambda *a, **k: pytest.fail("a second reference"))
+    monkeypatch.setattr(references, "build_reference", lambda *a, **k: pytest.fail("a second reference"))
     rec = video.recorder_for(setup, tmp_path)
     assert rec.reference is setup.reference
     rec.close()

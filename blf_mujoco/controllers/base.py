@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from blf_mujoco.plant import NominalModel
-from blf_mujoco.reference import Reference, RefSample
+from blf_mujoco.references import Reference, RefSample
 from blf_mujoco.registry import Registry
 from blf_mujoco.schema import StrictModel
 

@@ -48,7 +48,7 @@ from blf_mujoco import kernels
 from blf_mujoco.approximators import APPROXIMATORS, ApproximatorContext, ApproximatorTable
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import PositiveFloat, PosPerJoint, StrictModel
 
 

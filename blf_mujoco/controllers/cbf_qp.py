@@ -56,7 +56,7 @@ from pydantic import Field
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, PosPerJoint, StrictModel
 
 #: A slack above this (rad/s^2) means the CBF conditions could not all hold at that step.

@@ -27,7 +27,7 @@ import numpy as np
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel
 
 

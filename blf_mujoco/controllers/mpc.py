@@ -40,7 +40,7 @@ from pydantic import Field
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, PosPerJoint, StrictModel
 
 #: A slack above this (rad, rad/s) means the predicted box could not be held at that step.

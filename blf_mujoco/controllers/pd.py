@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel
 
 

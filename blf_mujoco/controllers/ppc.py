@@ -32,7 +32,7 @@ from pydantic import Field
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.schema import PosPerJoint, StrictModel
 
 

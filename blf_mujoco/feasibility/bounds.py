@@ -57,7 +57,7 @@ def reference_bounds(res: scenario.Resolved, setup) -> tuple[np.ndarray, np.ndar
     ext = setup.reference.extremes(res.cfg.sim.t_end, qc)
     if ext is not None and np.isfinite(ext[0]).all() and np.isfinite(ext[2]).all():
         return ext[0], ext[2], setup.reference.peak_acceleration(res.cfg.sim.t_end), "closed form, every segment"
-    from blf_mujoco.reference import RefSample
+    from blf_mujoco.references import RefSample
 
     s = RefSample(res.n)
     A, Y, Y2 = np.zeros(res.n), np.zeros(res.n), np.zeros(res.n)
@@ -278,7 +278,7 @@ def eps_lower_bound(setup, fbound, lo: np.ndarray, hi: np.ndarray, rng, samples:
 # ------------------------------------------------------------------------ the reference and its torque
 def reference_path(setup, points: int = 2000) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """t, y_d, y_d', y_d'' at ``points`` instants over the horizon, each (points, n) but t."""
-    from blf_mujoco.reference import RefSample
+    from blf_mujoco.references import RefSample
 
     res = setup.resolved
     s = RefSample(res.n)

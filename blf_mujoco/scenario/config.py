@@ -133,7 +133,7 @@ class ScenarioCfg(StrictModel):
     sim: SimCfg
     initial: InitialCfg = InitialCfg()
     constraints: ConstraintsCfg
-    reference: dict[str, Any]  # validated by its kind's parameter model (blf_mujoco/reference.py)
+    reference: dict[str, Any]  # validated by its kind's parameter model (blf_mujoco/references/)
     nominal: NominalCfg = NominalCfg()
     plant: PlantCfg = PlantCfg()  # model error on the plant side (blf_mujoco/injection.py)
     disturbances: list[Disturbance] = Field(default_factory=list)  # [[disturbances]]: torque disturbances

@@ -6,14 +6,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from blf_mujoco import (
-    arms,
-    cartesian,  # noqa: F401  (registers the cartesian reference kind; mink is imported when used)
-    controllers,
-    shipped,
-)
+from blf_mujoco import arms, controllers, shipped
 from blf_mujoco.errors import ConfigValueError, ScenarioError, printable
-from blf_mujoco.reference import REFERENCES, get_reference, reference_kinds
+from blf_mujoco.references import REFERENCES, get_reference, reference_kinds
 from blf_mujoco.scenario.config import MAX_STEPS, Scenario, ScenarioCfg
 from blf_mujoco.scenario.overrides import _show, apply_overrides, parse_override
 from blf_mujoco.scenario.toml_io import read_needs, read_toml

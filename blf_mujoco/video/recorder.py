@@ -12,7 +12,7 @@ import numpy as np
 from blf_mujoco.build import Setup
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.recording import Observer
-from blf_mujoco.reference import RefSample
+from blf_mujoco.references import RefSample
 from blf_mujoco.video import gl
 from blf_mujoco.video.frames import FrameRenderer
 from blf_mujoco.video.gl import VideoUnavailable

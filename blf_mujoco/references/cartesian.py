@@ -1,12 +1,14 @@
 """The ``cartesian`` reference kind: an end-effector path in the world frame (waypoints or a
-circle) turned into a joint reference *before* the run by inverse kinematics on the model's
-nominal (compiled) model.
+circle) turned into a joint reference *before* the run by inverse kinematics on the scenario's own
+model (:attr:`ReferenceContext.model <blf_mujoco.references.ReferenceContext.model>`: the nominal
+compile the controller gets; the scenario names its model once, in ``[model]``).
 
 The path p(t) (m) of a named site or body is sampled every ``sample_dt`` (default 10 ms); at each
 instant the joint configuration is solved by mink (differential IK, a QP per iteration with the
-joint range as a limit) warm-started from the previous instant's solution, the first from ``q0``
-(default: the model's first keyframe, else qpos0). The joint samples are joined by the C2 cubic
-spline of the ``table`` kind (:class:`blf_mujoco.reference.Table`, clamped: y_d' = 0 at both ends),
+joint range as a limit) warm-started from the previous instant's solution, the first from the
+scenario's ``initial.q`` (:attr:`ReferenceContext.q0`), so the path starts where the arm does. The
+joint samples are joined by the C2 cubic spline of the ``table`` kind
+(:class:`blf_mujoco.references.table.Table`, clamped: y_d' = 0 at both ends),
 so y_d, y_d', y_d'' are consistent. The path starts and ends at rest (minimum-jerk waypoint
 segments; the circle's phase speed ramps up and down smoothly over ``ramp`` seconds), so
 y_d'(0) = 0.
@@ -21,14 +23,16 @@ constraint box. Nothing here touches the network; the IK runs once, when the ref
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import mujoco
 import numpy as np
 
 from blf_mujoco import resources
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.reference import Table, Waypoints, cubic_range, register_reference, spline_bytes
+from blf_mujoco.references.base import ReferenceContext, register_reference
+from blf_mujoco.references.table import Table, cubic_range, spline_bytes
+from blf_mujoco.references.waypoints import Waypoints
 from blf_mujoco.schema import StrictModel
 
 __all__ = ["CartesianRefCfg", "CartesianPath", "solve_path", "circle_path", "waypoint_path"]
@@ -39,14 +43,19 @@ __all__ = ["CartesianRefCfg", "CartesianPath", "solve_path", "circle_path", "way
 MAX_IK_SAMPLES = 100_000
 
 
+#: The one rule for the keys this kind no longer takes: the IK runs on the scenario's own model
+#: from its own initial state (ReferenceContext), never on a model the reference names again.
+_FROM_SCENARIO = "the cartesian reference takes the model and the IK's first seed from the scenario ([model], initial.q)"
+
+
 class CartesianRefCfg(StrictModel):
     kind: Literal["cartesian"]
-    model: str  # a registered model name (blf-mujoco list): the IK runs on its nominal compile
-    model_params: dict = {}  # its [model.params] (kinematics only; default: the model's defaults)
+    #: keys of the old form (the IK's model and seed repeated here), each an error saying so
+    retired_keys: ClassVar[dict[str, str]] = {key: f"{_FROM_SCENARIO}; remove reference.{key}"
+                                              for key in ("model", "model_params", "q0")}
     frame: str  # the site or body whose origin follows the path
     frame_type: Literal["auto", "site", "body"] = "auto"  # auto: a site of that name, else a body
-    orientation: Literal["hold", "free"] = "hold"  # hold: keep the frame's orientation at q0
-    q0: list[float] | None = None  # rad, the IK's first seed (default: keyframe 0, else qpos0)
+    orientation: Literal["hold", "free"] = "hold"  # hold: keep the frame's orientation at initial.q
     # waypoints: positions (m, world) at times (s, first 0, increasing), minimum-jerk segments
     points: list[list[float]] = []
     t: list[float] = []
@@ -201,29 +210,14 @@ def _vec3(value, key):
 
 
 @register_reference("cartesian", CartesianRefCfg,
-                    "end-effector waypoints or a circle (world frame), IK'd on the nominal model into a C2 joint spline")
-def _build_cartesian(p: CartesianRefCfg, n: int) -> CartesianPath:
+                    "end-effector waypoints or a circle (world frame), IK'd on the scenario's model into a C2 joint spline")
+def _build_cartesian(p: CartesianRefCfg, ctx: ReferenceContext) -> CartesianPath:
     import time
 
-    from blf_mujoco import arms
-
-    try:
-        entry = arms.get_model(p.model)
-    except KeyError as exc:
-        raise ConfigValueError("reference.model", str(exc.args[0])) from None
-    try:
-        mparams = entry.params(**p.model_params)
-    except Exception as exc:  # pydantic's ValidationError: one line
-        raise ConfigValueError("reference.model_params", str(exc).splitlines()[0]) from None
-    model = arms.compile_nominal(entry.builder(mparams))
-    if model.nq != n:
-        raise ConfigValueError("reference.model", f"model {p.model!r} has {model.nq} joints, the scenario {n}")
-    if p.q0 is not None:
-        if len(p.q0) != n:
-            raise ConfigValueError("reference.q0", f"expected {n} values (one per joint), got {len(p.q0)}")
-        q0 = np.asarray(p.q0, float)
-    else:
-        q0 = (model.key_qpos[0] if model.nkey else model.qpos0).copy()
+    n, model = ctx.n, ctx.model  # the scenario's own model, compiled once by the build
+    if model.nq != n:  # a caller's context, not a scenario (whose model has its n joints)
+        raise ConfigValueError("reference.kind", f"the context's model has {model.nq} joints, the scenario {n}")
+    q0 = np.array(ctx.q0, float)  # rad, the IK's first seed: the scenario's initial.q
     for name, val in (("sample_dt", p.sample_dt), ("tolerance", p.tolerance)):
         if not val > 0:
             raise ConfigValueError(f"reference.{name}", f"must be > 0, got {val!r}")
