@@ -239,6 +239,40 @@ def build(p, ctx):
     assert not (tmp_path / "run").exists()
 
 
+_REFERENCE_PLUGIN = """from typing import Literal
+
+from blf_mujoco.references import Sinusoid, register_reference
+from blf_mujoco.schema import StrictModel
+
+
+class P(StrictModel):
+    kind: Literal["{name}"] = "{name}"
+
+
+@register_reference("{name}", P, "a sinusoid from a builder of the form ({args})")
+def build(p, {args}):
+    {body}
+"""
+
+
+@pytest.mark.parametrize("name,args,body,texts", [
+    # the older form build(params, n): n is now a ReferenceContext, and the line says the new form
+    ("old_form_reference", "n", "return Sinusoid([0.1] * n, [1.0] * n, [0.0] * n, [0.0] * n)",
+     ("TypeError", "build(params, ctx), ctx a ReferenceContext: ctx.n joints")),
+    ("raising_reference", "ctx", 'raise RuntimeError("no table\\nsecond line")', ("RuntimeError: no table",)),
+    ("exiting_builder", "ctx", "raise SystemExit(3)", ("SystemExit: 3",)),
+])
+def test_a_reference_builder_that_raises_is_one_line_on_reference_kind(name, args, body, texts, tmp_path, capsys):
+    plugin = tmp_path / f"{name}.py"
+    plugin.write_text(_REFERENCE_PLUGIN.format(name=name, args=args, body=body))
+    code, out, err = _cli(capsys, "run", "paper_one_link", "--plugin", str(plugin), "--set",
+                          f'reference={{kind="{name}"}}', *SHORT, "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 2 and out == ""
+    line = _one_line(err, "reference.kind", f"the builder of reference '{name}' (--plugin {plugin}) raised", *texts)
+    assert "second line" not in line
+    assert not (tmp_path / "run").exists()
+
+
 def test_keyboardinterrupt_in_compute_still_interrupts(tmp_path, capsys):
     plugin = controller_plugin(tmp_path, "interrupted_pd", compute="raise KeyboardInterrupt")
     code, _, err = _cli(capsys, "run", "paper_one_link", "--plugin", str(plugin), *SHORT,

@@ -491,3 +491,43 @@ def test_messages_show_numbers_not_numpy_scalars():
     table["sim"]["t_end"] = 60.0
     with pytest.raises(ScenarioError, match=r"controller\.lambda2: Input should be greater than 0 \(got -0\.5\)$"):
         scenario.load_table(table, None, "<dict>")
+
+
+# --------------------------------------------------------------- what a builder is given
+def test_the_reference_context_gives_the_scenarios_model_once_and_only_when_read(monkeypatch):
+    """build.reference_context: n, the control period, initial.q (read-only) and the scenario's
+    model, compiled on the first read and kept; a sinusoid never reads it (no compile)."""
+    from blf_mujoco import arms, build
+
+    res = scenario.resolve(scenario.load("two_link_sine"))
+    compiled = []
+    real = arms.compile_nominal
+    monkeypatch.setattr(arms, "compile_nominal", lambda *a, **k: compiled.append(1) or real(*a, **k))
+    ctx = build.reference_context(res)
+    assert (ctx.n, ctx.dt) == (2, res.control_dt) and ctx.q0.tolist() == res.q0.tolist()
+    with pytest.raises(ValueError, match="read-only"):
+        ctx.q0[0] = 1.0
+    ref = build_reference(res.reference, ctx)
+    assert isinstance(ref, Sinusoid) and compiled == []
+    assert ctx.model is ctx.model and ctx.model.nq == 2 and compiled == [1]
+    given = real(res.build_spec())
+    assert build.reference_context(res, given).model is given and compiled == [1]
+
+
+def test_a_context_without_a_model_says_so_on_reference_kind():
+    with pytest.raises(ConfigValueError, match="needs the scenario's model") as e:
+        _ = ReferenceContext(2, 1e-3).model
+    assert e.value.key == "reference.kind"
+    with pytest.raises(TypeError, match="ReferenceContext"):
+        build_reference(get_reference("setpoint").params(kind="setpoint", value=0.0), 2)
+
+
+def test_no_module_of_the_references_package_is_over_600_lines():
+    from pathlib import Path
+
+    from blf_mujoco import references
+
+    folder = Path(references.__file__).parent
+    sizes = {p.name: len(p.read_text().splitlines()) for p in folder.glob("*.py")}
+    assert {"__init__.py", "base.py", "checks.py", "analytic.py", "waypoints.py", "table.py", "cartesian.py"} <= set(sizes)
+    assert max(sizes.values()) <= 600, sizes

@@ -194,8 +194,21 @@ def get_reference(kind: str) -> ReferenceEntry:
 
 
 def build_reference(params: StrictModel, ctx: ReferenceContext) -> Reference:
-    """The reference of a resolved scenario's ``[reference]`` table (a builder that returns no
-    Reference is a ConfigValueError on reference.kind)."""
+    """The reference of a resolved scenario's ``[reference]`` table. A builder that returns no
+    Reference, or raises anything but a ConfigValueError (SystemExit too: a plugin's code), is one
+    ConfigValueError on reference.kind; a builder of the older form ``build(params, n)`` is told
+    the form it must take."""
+    from blf_mujoco.errors import ConfigValueError, describe_exception
+
     if not isinstance(ctx, ReferenceContext):
         raise TypeError(f"build_reference takes a ReferenceContext, got {type(ctx).__name__}")
-    return REFERENCES.check_built(params.kind, get_reference(params.kind).build(params, ctx), "reference.kind")
+    try:
+        built = get_reference(params.kind).build(params, ctx)
+    except ConfigValueError:
+        raise
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's builder: one line, whatever it raised
+        hint = (" (a reference builder is build(params, ctx), ctx a ReferenceContext: ctx.n joints, ctx.dt, "
+                "ctx.q0, ctx.model)" if isinstance(exc, TypeError) and "ReferenceContext" in str(exc) else "")
+        raise ConfigValueError("reference.kind", f"the builder of reference {REFERENCES.describe(params.kind)} "
+                                                 f"raised {describe_exception(exc)}{hint}") from None
+    return REFERENCES.check_built(params.kind, built, "reference.kind")
