@@ -215,7 +215,7 @@ def test_systemexit_from_a_plugin_outside_compute_is_one_line(tmp_path, capsys):
     plugin = tmp_path / "exiting_reference.py"
     plugin.write_text("""from typing import Literal
 
-from blf_mujoco.reference import Sinusoid, register_reference
+from blf_mujoco.references import Sinusoid, register_reference
 from blf_mujoco.schema import StrictModel
 
 
@@ -229,13 +229,47 @@ class Exiting(Sinusoid):
 
 
 @register_reference("exiting_reference", P, "a sinusoid whose fill ends the interpreter")
-def build(p, n):
-    return Exiting([0.1] * n, [1.0] * n, [0.0] * n, [0.0] * n)
+def build(p, ctx):
+    return Exiting([0.1] * ctx.n, [1.0] * ctx.n, [0.0] * ctx.n, [0.0] * ctx.n)
 """)
     code, out, err = _cli(capsys, "run", "paper_one_link", "--plugin", str(plugin), "--set",
                           'reference={kind="exiting_reference"}', *SHORT, "--out", str(tmp_path / "run"), "--quiet")
     assert code == 2 and out == ""
     _one_line(err, "SystemExit(0)", "plugin")
+    assert not (tmp_path / "run").exists()
+
+
+_REFERENCE_PLUGIN = """from typing import Literal
+
+from blf_mujoco.references import Sinusoid, register_reference
+from blf_mujoco.schema import StrictModel
+
+
+class P(StrictModel):
+    kind: Literal["{name}"] = "{name}"
+
+
+@register_reference("{name}", P, "a sinusoid from a builder of the form ({args})")
+def build(p, {args}):
+    {body}
+"""
+
+
+@pytest.mark.parametrize("name,args,body,texts", [
+    # the older form build(params, n): n is now a ReferenceContext, and the line says the new form
+    ("old_form_reference", "n", "return Sinusoid([0.1] * n, [1.0] * n, [0.0] * n, [0.0] * n)",
+     ("TypeError", "build(params, ctx), ctx a ReferenceContext: ctx.n joints")),
+    ("raising_reference", "ctx", 'raise RuntimeError("no table\\nsecond line")', ("RuntimeError: no table",)),
+    ("exiting_builder", "ctx", "raise SystemExit(3)", ("SystemExit: 3",)),
+])
+def test_a_reference_builder_that_raises_is_one_line_on_reference_kind(name, args, body, texts, tmp_path, capsys):
+    plugin = tmp_path / f"{name}.py"
+    plugin.write_text(_REFERENCE_PLUGIN.format(name=name, args=args, body=body))
+    code, out, err = _cli(capsys, "run", "paper_one_link", "--plugin", str(plugin), "--set",
+                          f'reference={{kind="{name}"}}', *SHORT, "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 2 and out == ""
+    line = _one_line(err, "reference.kind", f"the builder of reference '{name}' (--plugin {plugin}) raised", *texts)
+    assert "second line" not in line
     assert not (tmp_path / "run").exists()
 
 
@@ -253,7 +287,7 @@ from typing import Literal
 
 from blf_mujoco.approximators import register_approximator
 from blf_mujoco.arms import register_model
-from blf_mujoco.reference import register_reference
+from blf_mujoco.references import register_reference
 from blf_mujoco.schema import StrictModel
 
 
@@ -271,7 +305,7 @@ def build_approximator(p, ctx):
 
 
 @register_reference("{name}_reference", R, "returns {value}")
-def build_reference(p, n):
+def build_reference(p, ctx):
     return {value}
 
 
