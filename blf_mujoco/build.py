@@ -17,11 +17,11 @@ from blf_mujoco import controllers, injection, kernels, models, plugins
 from blf_mujoco.constraints import BoxConstraint
 from blf_mujoco.controllers import Controller, ControllerContext
 from blf_mujoco.errors import BarrierBreach, ConfigValueError, OutsideDomain
-from blf_mujoco.loop import LOOP_SIGNALS, readonly
 from blf_mujoco.plant import NominalModel, Plant
 from blf_mujoco.recording import COUNTERS
 from blf_mujoco.reference import Reference, RefSample, build_reference
 from blf_mujoco.scenario import Resolved
+from blf_mujoco.views import LOOP_SIGNALS, readonly
 
 
 @dataclass

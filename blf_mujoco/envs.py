@@ -49,7 +49,7 @@ with warnings.catch_warnings():
     from dm_control.mujoco import wrapper
     from dm_control.rl import control
 
-from blf_mujoco import loop, runner, scenario
+from blf_mujoco import loop, runner, scenario, views
 from blf_mujoco.errors import BarrierBreach
 from blf_mujoco.plant import Plant
 from blf_mujoco.reference import RefSample
@@ -140,7 +140,7 @@ class ActionControl:
         return str(self.stop)
 
     def args(self):
-        law, nom, nn = loop._PLACEHOLDER
+        law, nom, nn = views.PLACEHOLDER
         return self.mode, law, nom, nn, self.callback
 
 

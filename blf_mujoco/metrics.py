@@ -101,6 +101,26 @@ class Columns(NamedTuple):
 
 
 @njit(cache=True)
+def period_window(t, period):
+    """The reference period (window) that the instant t (s) belongs to: p with p P <= t < (p + 1) P,
+    exactly (floor(t / P) corrected where t / P rounds across an integer); the one rule for the
+    metrics' per-period figures and the loop's per-period parameter change."""
+    p = math.floor(t / period)
+    if t < p * period:
+        p -= 1
+    elif t >= (p + 1) * period:
+        p += 1
+    return int(p)
+
+
+def needs_qdd(signals) -> bool:
+    """Whether the plant's q'' (the ``qdd`` column) scores anything for a run whose record columns
+    are ``signals``: f_u = q'' - M_n^-1 tau_a against f_hat (docs/composite.md) needs ``minv_tau``
+    and ``f_hat``. Elsewhere the loop does not compute q'' and the column is not recorded."""
+    return {"minv_tau", "f_hat"} <= set(signals)
+
+
+@njit(cache=True)
 def _acc_rms(acc_sq, acc_cnt, j, i, x):
     if x == x:  # not NaN
         acc_sq[j, i] += x * x
@@ -208,12 +228,7 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
                     ft_sq[i] += ft * ft
                     ft_cnt[i] += 1
         if period > 0.0:
-            p = math.floor(t / period)
-            if t < p * period:  # the window [p P, (p + 1) P) exactly
-                p -= 1
-            elif t >= (p + 1) * period:
-                p += 1
-            w = int(p)
+            w = period_window(t, period)
             if 0 <= w < windows:
                 win_seen[w] = True
                 for i in range(n):
@@ -379,7 +394,7 @@ class Accumulator:
                 # e2' contains f - f_hat + M^-1 e3: e3 also carries part of f (docs/errata.md#o2).
                 m["rms_f_tilde_eff_settled"] = _lst(rms[3])
             m["rms_f_settled"] = _lst(rms[4])
-            if {"qdd", "minv_tau"} <= self.signals:
+            if needs_qdd(self.signals):
                 # f_u = q'' - M_n^-1 tau_a: what the nominal model leaves to f_hat (docs/composite.md)
                 m["rms_f_u_tilde_settled"] = _lst(rms[5])
                 m["rms_f_u_settled"] = _lst(rms[6])
@@ -394,7 +409,7 @@ class Accumulator:
                 m["rms_f_by_period"] = [_lst(w[2]) for w in win]
                 # rms(f - f_hat) / rms(f), all joints pooled: is the network learning f?
                 m["f_tilde_ratio_by_period"] = _ratios(a.win_sq[ws, 1], a.win_sq[ws, 2])
-                if {"qdd", "minv_tau"} <= self.signals:
+                if needs_qdd(self.signals):
                     m["rms_f_u_tilde_by_period"] = [_lst(w[3]) for w in win]
                     m["f_u_tilde_ratio_by_period"] = _ratios(a.win_sq[ws, 3], a.win_sq[ws, 4])
         has_nn = controller_summary.get("neurons", 0) > 0  # fields exist only for an approximator with neurons

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blf_mujoco.loop import LOOP_SIGNALS
+from blf_mujoco.views import LOOP_SIGNALS
 
 #: Largest preview kept for the plots (bytes).
 PREVIEW_BYTES = 8 * 2**20

@@ -142,7 +142,7 @@ def recorder_factory(setup: Setup, sink, drop_disturbance: bool):
         layout = Layout(res.n, names)
         acc = metrics.Accumulator(res.n, setup.constraints, res.cfg.metrics.settle_time,
                                   setup.reference.period(), layout)
-        drop = ("disturbance",) if drop_disturbance else ()
+        drop = (("disturbance",) if drop_disturbance else ()) + (() if metrics.needs_qdd(layout.names) else ("qdd",))
         return Recorder(layout, acc, sink, res.cfg.output.record_every, drop)
 
     return make

@@ -39,6 +39,7 @@ from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import PositiveFloat, StrictModel
+from blf_mujoco.views import NNView, composite_view
 
 
 def paper13_centers() -> np.ndarray:
@@ -158,9 +159,7 @@ class LocallyWeightedNN(Approximator):
         return self.theta_buf
 
     def compiled_view(self, dt: float):
-        """The :class:`blf_mujoco.loop.NNView` of this network (its arrays, shared, not copied)."""
-        from blf_mujoco.loop import NNView, composite_view
-
+        """The :class:`blf_mujoco.views.NNView` of this network (its arrays, shared, not copied)."""
         comp = composite_view(self.composite, self.n_out, self.psi_f, self.last, self.live)
         return NNView(kind=1, composite=comp, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
                       theta=self.theta_buf, nf=self.nf, mu2_new=self.mu**2, allocate=self.allocate,

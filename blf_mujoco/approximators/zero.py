@@ -9,6 +9,7 @@ import numpy as np
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.schema import StrictModel
+from blf_mujoco.views import no_nn
 
 
 class Zero(Approximator):
@@ -25,8 +26,6 @@ class Zero(Approximator):
 
     def compiled_view(self, dt: float):
         """f_hat = 0 in the compiled loop."""
-        from blf_mujoco.loop import no_nn
-
         return no_nn(self.n_out)
 
     @property

@@ -44,7 +44,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from blf_mujoco import kernels
+from blf_mujoco import kernels, views
 from blf_mujoco.approximators import ApproximatorContext, approximator_kinds, get_approximator
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
@@ -173,21 +173,19 @@ class BLFController(Controller):
     def compiled_form(self):
         """(BLFLaw, NominalView, NNView, signal table) for the compiled loop, or None where the
         approximator has no compiled form (:meth:`compiled_view`)."""
-        from blf_mujoco import loop
-
         view = getattr(self.approximator, "compiled_view", None)
         nn = view(self.dt) if view is not None else None
         if nn is None:
             return None
         nm = self.nominal
-        law = loop.BLFLaw(lambda1=self.lambda1, k1=self.k1, k2=self.k2, k3=self.k3, lambda2=self.lambda2,
+        law = views.BLFLaw(lambda1=self.lambda1, k1=self.k1, k2=self.k2, k3=self.k3, lambda2=self.lambda2,
                           decay=self.decay, k3dt=self.k3dt, e1=self.e1, alpha1=self.alpha1, e2=self.e2,
                           alpha1_dot=self.alpha1_dot, xi=self.xi, s=self.s, X=self.X, v=self.v,
                           tau_r=self.tau_r, e3_state=self.e3_state, e3=self.e3, minv_e3=self.minv_e3,
                           u=self.u, f_hat=self.f_hat, tau_d=self.tau_d, anti_windup=self.anti_windup,
                           xi_update=self.xi_update, minv_tau=self.minv_tau, tau_c=self._tau_c,
                           hold=self.breakdown_hold if self.on_breakdown == "continue" else 0.0)
-        nom = loop.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
+        nom = views.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
         return law, nom, nn, self.signal_table
 
 
