@@ -56,7 +56,7 @@ _clock_gettime = types.ExternalFunction("clock_gettime", types.intc(types.intc, 
 _CLOCK_MONOTONIC = 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def monotonic_ns(buf):
     """Nanoseconds of CLOCK_MONOTONIC; ``buf`` is an int64 array of 2 (struct timespec)."""
     _clock_gettime(_CLOCK_MONOTONIC, buf.ctypes.data)
@@ -66,7 +66,7 @@ def monotonic_ns(buf):
 _Z_MAX = 18.0  # tanh(18) = 1 - 4.6e-16 < 1 in double precision
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def clip(x, lo, hi):
     """x clamped to [lo, hi] (a motor's ctrlrange); NaN stays NaN."""
     if x < lo:
@@ -77,7 +77,7 @@ def clip(x, lo, hi):
 
 
 # ------------------------------------------------------------------------------------ reference
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
     """y_d = offset + amp sin(omega t + phase) and its two derivatives (rad, rad/s, rad/s^2)."""
     for i in range(amp.shape[0]):
@@ -89,7 +89,7 @@ def sinusoid(t, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
         yd_ddot[i] = -amp[i] * omega[i] * omega[i] * s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sinusoid_block(k0, dt, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
     """:func:`sinusoid` at t = (k0 + i) dt into row i of the (B, n) blocks."""
     for i in range(yd.shape[0]):
@@ -97,7 +97,7 @@ def sinusoid_block(k0, dt, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
 
 
 # ------------------------------------------------------------------------------------ BLF law
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, e1, alpha1, e2, alpha1_dot, xi, s, X):
     """e1, alpha1 (6), e2, alpha1', xi (11), s (13) and the NN input X = [q, q'].
 
@@ -151,7 +151,7 @@ def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, e1, alpha1, e2
     return code
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _held(e, k, hold):
     """e where abs(e) < k; else sign(e) hold k (the fallback's barrier argument); NaN stays NaN."""
     if abs(e) < k or hold == 0.0:
@@ -163,7 +163,7 @@ def _held(e, k, hold):
     return e  # NaN
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def nominal_mass_matrix(m, d, qpos, q, M):
     """M(q) of the nominal model (kg m^2) into M, and its factorisation inside d."""
     for i in range(q.shape[0]):
@@ -175,12 +175,17 @@ def nominal_mass_matrix(m, d, qpos, q, M):
     mj_fullM(m, d, M.ctypes.data)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
-               xi, minv_e3, u, k3, decay, k3dt):
+               xi, minv_e3, u, k3, decay, k3dt, tau_d, tau_c, minv_tau, rhs3, sol3):
     """tau_r (12), tau = tau_r + e3 (19), then e3 advanced by one period (exact split of (19)).
 
-    The nominal model is evaluated at q (M into ``M``); ``minv_e3`` = M^-1 e3 for scoring.
+    The nominal model is evaluated at q (M into ``M``). One solve with its factorisation gives, for
+    the three right-hand sides at once (``rhs3``, ``sol3``: (3, n) scratch): u = M^-1 xi for the e3
+    update, ``minv_e3`` = M^-1 e3 for scoring, and ``minv_tau`` = M_n^-1 tau_a (rad/s^2), tau_a =
+    ``tau_c`` = clip(tau, -tau_d, tau_d): the input acceleration of the nominal model
+    (approximators/composite.py; the metrics' f_u). MuJoCo solves each column as it solves one
+    alone (``mj_solveM`` with n = 3), so the numbers are those of three solves.
     """
     n = q.shape[0]
     nominal_mass_matrix(m, d, qpos, q, M)
@@ -193,8 +198,15 @@ def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, 
         tau_r[i] = acc
         e3[i] = e3_state[i]
         tau[i] = tau_r[i] + e3[i]
-    mj_solveM(m, d, minv_e3.ctypes.data, e3.ctypes.data, 1)
-    mj_solveM(m, d, u.ctypes.data, xi.ctypes.data, 1)
+        tau_c[i] = clip(tau[i], -tau_d[i], tau_d[i])
+        rhs3[0, i] = e3[i]
+        rhs3[1, i] = xi[i]
+        rhs3[2, i] = tau_c[i]
+    mj_solveM(m, d, sol3.ctypes.data, rhs3.ctypes.data, 3)
+    for i in range(n):
+        minv_e3[i] = sol3[0, i]
+        u[i] = sol3[1, i]
+        minv_tau[i] = sol3[2, i]
     for i in range(n):
         z = math.atanh(e3_state[i] * decay / k3[i]) - k3dt[i] * u[i]
         if z > _Z_MAX:
@@ -205,7 +217,7 @@ def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, 
 
 
 # ------------------------------------------------------------------------------------ LWNN
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def lwnn_evaluate(X, offset, scale, centers, mu2, theta, nf, mu2_new, allocate, w_gen,
                   xn, active, wbar, phi, out):
     """f_hat(X) of the locally weighted NN (21)-(28) into ``out``; returns the number of active fields.
@@ -275,7 +287,7 @@ def lwnn_evaluate(X, offset, scale, centers, mu2, theta, nf, mu2_new, allocate, 
     return na
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def anti_windup(xi, tau, tau_d, enabled, out):
     """The learning signal the approximator's update gets: xi, with the joints whose commanded
     torque is beyond tau_d (the motor clamps it) set to 0 when ``enabled`` (conditional integration:
@@ -290,7 +302,7 @@ def anti_windup(xi, tau, tau_d, enabled, out):
     return masked
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
     """theta_k += dt eta wbar_k phi_k xi^T for the active fields, then Proj (30) as a clip."""
     n_out = xi.shape[0]
@@ -310,17 +322,7 @@ def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
 
 
 # ------------------------------------------------------------------------------------ composite learning
-@njit(cache=True)
-def applied_input(m, d, tau, tau_d, tau_c, b):
-    """b = M_n^-1 tau_a (rad/s^2), tau_a = clip(tau, -tau_d, tau_d): the input acceleration of the
-    nominal model (approximators/composite.py), with the factorisation that :func:`blf_torque` left
-    in the nominal data ``d``."""
-    for i in range(tau.shape[0]):
-        tau_c[i] = clip(tau[i], -tau_d[i], tau_d[i])
-    mj_solveM(m, d, b.ctypes.data, tau_c.ctypes.data, 1)
-
-
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def prediction_accel(qd, qd_prev, a_f, alpha, inv_dt, state):
     """(C1) of approximators/composite.py: q''_f = a q''_f + (1 - a) (q' - q'_prev) / dt, from the
     velocity alone (at the first period q'_prev = q', so q''_f stays 0)."""
@@ -332,7 +334,7 @@ def prediction_accel(qd, qd_prev, a_f, alpha, inv_dt, state):
         qd_prev[i] = qd[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def lwnn_update_composite(theta, active, na, wbar, phi, xi, dt_eta, c_theta, psi_f, last, live, state,
                           qd, qd_prev, a_f, b, b_f, eps, alpha, inv_dt, dt_gain, horizon):
     """The composite update (C1)-(C4) of approximators/composite.py for the locally weighted NN.
@@ -406,7 +408,7 @@ def lwnn_update_composite(theta, active, na, wbar, phi, xi, dt_eta, c_theta, psi
 
 
 # ------------------------------------------------------------------------------------ injection
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def measure(q, qd, nq, nqd, quant_q, quant_qd, qm, qdm):
     """What the controller measures: q_m = Q(q + n_q), q'_m = Q(q' + n_qd), Q rounding to a quantum."""
     for i in range(q.shape[0]):
@@ -420,7 +422,7 @@ def measure(q, qd, nq, nqd, quant_q, quant_qd, qm, qdm):
         qdm[i] = v
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def delay(ring, k, tau, out):
     """Actuation delay of ring.shape[0] - 1 periods: out = tau of period k - d (0 before that)."""
     slots = ring.shape[0]
@@ -432,26 +434,32 @@ def delay(ring, k, tau, out):
 
 
 # ------------------------------------------------------------------------------------ plant
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_true_f(m, d, qfrc_passive, qfrc_bias, rhs, f):
-    """f = M^-1 (qfrc_passive - qfrc_bias) at the state of the last mj_step1 (ground truth)."""
+    """f = M^-1 (qfrc_passive - qfrc_bias) at the state of the last mj_step1 (ground truth);
+    ``rhs``: (n,) scratch."""
     for i in range(f.shape[0]):
         rhs[i] = qfrc_passive[i] - qfrc_bias[i]
     mj_solveM(m, d, f.ctypes.data, rhs.ctypes.data, 1)
 
 
-@njit(cache=True)
-def plant_accel(m, d, f, tau_applied, lo, hi, rhs, qdd):
-    """q'' = f + M^-1 tau_a without the disturbance, tau_a = clip(tau_applied, lo, hi), with the
-    plant's factorisation at the state of the last mj_step1 (ground truth, scoring only)."""
-    for i in range(f.shape[0]):
-        rhs[i] = clip(tau_applied[i], lo[i], hi[i])
-    mj_solveM(m, d, qdd.ctypes.data, rhs.ctypes.data, 1)
-    for i in range(f.shape[0]):
-        qdd[i] += f[i]
+@njit(cache=True, inline="always")
+def plant_f_accel(m, d, qfrc_passive, qfrc_bias, tau_applied, lo, hi, rhs2, sol2, f, qdd):
+    """f as :func:`plant_true_f` and q'' = f + M^-1 tau_a without the disturbance, tau_a =
+    clip(tau_applied, lo, hi), with the plant's factorisation at the state of the last mj_step1
+    (ground truth, scoring only): one solve for both right-hand sides (``rhs2``, ``sol2``: (2, n)
+    scratch), each column solved as alone."""
+    n = f.shape[0]
+    for i in range(n):
+        rhs2[0, i] = qfrc_passive[i] - qfrc_bias[i]
+        rhs2[1, i] = clip(tau_applied[i], lo[i], hi[i])
+    mj_solveM(m, d, sol2.ctypes.data, rhs2.ctypes.data, 2)
+    for i in range(n):
+        f[i] = sol2[0, i]
+        qdd[i] = sol2[1, i] + f[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance):
     """ctrl = clip(tau, lo, hi), qfrc_applied = disturbance; mj_step2; substeps - 1 plain steps;
     mj_step1 for the next period."""

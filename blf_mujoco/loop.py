@@ -225,7 +225,7 @@ class Loop:
         self.P = PlantView(m=plant.model._address, d=d._address, qpos=d.qpos, qvel=d.qvel, qacc=d.qacc,
                            ctrl=d.ctrl, actuator_force=d.actuator_force,
                            qfrc_bias=d.qfrc_bias, qfrc_passive=d.qfrc_passive, qfrc_applied=d.qfrc_applied,
-                           lo=plant.tau_lo, hi=plant.tau_hi, rhs=np.zeros(n),
+                           lo=plant.tau_lo, hi=plant.tau_hi, rhs=np.zeros((2, n)), sol=np.zeros((2, n)),
                            substeps=res.cfg.sim.control_decimation, score_qdd=False)
         self._keep = (plant.model, d)  # the addresses stay valid while these live
         z = lambda: np.zeros((BLOCK, n))  # noqa: E731
@@ -235,7 +235,7 @@ class Loop:
         self.stream = setup.injection_stream()
         self.buf = None  # (BLOCK, recorder width), with the recorder
         self.clock = np.zeros(2, dtype=np.int64)
-        self.nn_ns = np.zeros(1, dtype=np.int64)
+        self.nn_ns = np.zeros(3, dtype=np.int64)  # NN time: sampled ns, sampled steps, steps (phases.run)
         self.bd = np.array([-1.0, 0.0, 0.0, 0.0])  # breakdown: first step, steps, first code, value
         self.k = 0  # the next control period to run
         self.b0 = 0  # the first period of the current block
@@ -304,7 +304,10 @@ class Loop:
         self.P = self.P._replace(score_qdd=needs_qdd(self.recorder.layout.names))
 
     def _next_block(self) -> None:
-        self.recorder.consume(self.buf[: BLOCK], self.b0, last=False)
+        owned = self.recorder.takes_rows  # every row kept: hand the block over, write into a new one
+        self.recorder.consume(self.buf[: BLOCK], self.b0, last=False, owned=owned)
+        if owned:
+            self.buf = np.empty_like(self.buf)
         self.b0 += BLOCK
         self._fill()
 
@@ -429,8 +432,10 @@ class Loop:
 
     @property
     def nn_time_s(self) -> float:
-        """Seconds spent in the NN so far (compiled: timed inside the loop; Python: by the controller)."""
+        """Seconds spent in the NN so far (compiled: timed inside the loop on every
+        :data:`~blf_mujoco.phases.NN_TIMED_EVERY`-th NN step, scaled to all; Python: by the controller)."""
         if self.control.mode == 1:
-            return float(self.nn_ns[0]) * 1e-9
+            ns, sampled, steps = (int(x) for x in self.nn_ns)
+            return ns / sampled * steps * 1e-9 if sampled else 0.0
         get = getattr(self.control, "nn_time_ns", None)
         return float(get()) * 1e-9 if get is not None else 0.0

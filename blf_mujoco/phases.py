@@ -70,6 +70,11 @@ REJECTED = -2
 CALLBACK_ERROR = -3
 BREAKDOWN = -4  # from the callback: the law was undefined at this step and its fallback acted (the run goes on)
 
+#: The NN's evaluate and update are timed (the monotonic clock, about 25 ns a read) on every
+#: NN_TIMED_EVERY-th step it runs, and its time is the sampled mean times its steps
+#: (``nn_ns`` = [sampled ns, sampled steps, NN steps]; :attr:`blf_mujoco.loop.Loop.nn_time_s`).
+NN_TIMED_EVERY = 16
+
 _MAXVAL = 1e10  # mjMAXVAL: MuJoCo's bound on qpos, qvel, qacc and ctrl (mju_isBad)
 
 
@@ -100,7 +105,7 @@ NOT_CALLED = Callback(lambda k: CALLBACK_ERROR)  # the compiled law's placeholde
 
 
 # ----------------------------------------------------------------------------- the phases
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def observe(r, I, L, qpos, qvel):
     """Phase 1: the reference of block row r, and the measured state."""
     n = qpos.shape[0]
@@ -111,7 +116,7 @@ def observe(r, I, L, qpos, qvel):
     kernels.measure(qpos, qvel, I.noise_q[r], I.noise_qd[r], I.quant_q, I.quant_qd, L[_QM], L[_QDM])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _record(r, t, buf, L, C, counts):
     """Phase 6: row r of the record block = [t, L (row-major), C (row-major), n_active, n_fields]."""
     row = buf[r]
@@ -129,7 +134,7 @@ def _record(r, t, buf, L, C, counts):
     row[j + 1] = counts[1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bad(x):
     for i in range(x.shape[0]):
         if not abs(x[i]) <= _MAXVAL:  # also NaN
@@ -154,7 +159,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     tuple argument in every step costs about 1 us on a 7-DOF arm).
     """
     qpos, qvel, qacc, ctrl, applied_force = P.qpos, P.qvel, P.qacc, P.ctrl, P.actuator_force
-    pm, pd, passive, bias, rhs, lo, hi, substeps = P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, P.lo, P.hi, P.substeps
+    pm, pd, passive, bias, rhs, sol, lo, hi = P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, P.sol, P.lo, P.hi
+    substeps, rhs1 = P.substeps, P.rhs[0]
     qfrc_applied, score_qdd = P.qfrc_applied, P.score_qdd
     dist, ring = I.dist, I.ring
     qm, qdm, tau, tau_applied, tau_mj, f = L[_QM], L[_QDM], L[_TAU_CMD], L[_TAU_APPLIED], L[_TAU], L[_F]
@@ -165,7 +171,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     decay, k3dt, e3_state = law.decay, law.k3dt, law.e3_state
     e1, alpha1, e2, alpha1_dot, xi, s, X = law.e1, law.alpha1, law.e2, law.alpha1_dot, law.xi, law.s, law.X
     v, tau_r, e3, minv_e3, u, f_hat = law.v, law.tau_r, law.e3, law.minv_e3, law.u, law.f_hat
-    minv_tau, tau_c = law.minv_tau, law.tau_c
+    minv_tau, tau_c, rhs3, sol3 = law.minv_tau, law.tau_c, law.rhs3, law.sol3
     tau_d, anti_windup, xi_update, hold = law.tau_d, law.anti_windup, law.xi_update, law.hold
     nm, nd, nqpos, nM = nom.m, nom.d, nom.qpos, nom.M
     nn_on, nf = nn.kind == 1, nn.nf
@@ -200,17 +206,17 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 counts[0] = 0
             else:
                 na = 0
+                timed = nn_on and nn_ns[2] % NN_TIMED_EVERY == 0  # the NN's time, sampled
+                t0 = kernels.monotonic_ns(clock) if timed else 0
                 if nn_on:
-                    t0 = kernels.monotonic_ns(clock)
                     na = kernels.lwnn_evaluate(X, nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta, nf,
                                                nn.mu2_new, nn.allocate, nn.w_gen, nn.xn, nn.active, nn.wbar,
                                                nn.phi, f_hat)
-                    nn_ns[0] += kernels.monotonic_ns(clock) - t0
+                t1 = kernels.monotonic_ns(clock) if timed else 0
                 kernels.blf_torque(nm, nd, nqpos, nM, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
-                                   xi, minv_e3, u, k3_, decay, k3dt)
-                kernels.applied_input(nm, nd, tau, tau_d, tau_c, minv_tau)
+                                   xi, minv_e3, u, k3_, decay, k3dt, tau_d, tau_c, minv_tau, rhs3, sol3)
+                t2 = kernels.monotonic_ns(clock) if timed else 0
                 if nn_on:
-                    t0 = kernels.monotonic_ns(clock)
                     kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)
                     if comp_on:  # composite learning, as BLFController.compute and the LWNN's update
                         kernels.lwnn_update_composite(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update,
@@ -220,7 +226,10 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                     else:
                         kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update, nn.dt_eta,
                                             nn.c_theta)
-                    nn_ns[0] += kernels.monotonic_ns(clock) - t0
+                    if timed:
+                        nn_ns[0] += t1 - t0 + kernels.monotonic_ns(clock) - t2
+                        nn_ns[1] += 1
+                    nn_ns[2] += 1
                 counts[0] = na
             counts[1] = nf[0] if nn_on else 0
         else:
@@ -243,14 +252,15 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 tau_applied[i] = math.nan
                 tau_mj[i] = math.nan
                 qdd[i] = math.nan
-            kernels.plant_true_f(pm, pd, passive, bias, rhs, f)
+            kernels.plant_true_f(pm, pd, passive, bias, rhs1, f)
             _record(r, t, buf, L, C, counts)
             return k + 1, code
         # 3. actuate
         kernels.delay(ring, k, tau, tau_applied)
-        kernels.plant_true_f(pm, pd, passive, bias, rhs, f)
-        if score_qdd:  # only where a recorded column scores it (metrics.needs_qdd)
-            kernels.plant_accel(pm, pd, f, tau_applied, lo, hi, rhs, qdd)
+        if score_qdd:  # q'' only where a recorded column scores it (metrics.needs_qdd)
+            kernels.plant_f_accel(pm, pd, passive, bias, tau_applied, lo, hi, rhs, sol, f, qdd)
+        else:
+            kernels.plant_true_f(pm, pd, passive, bias, rhs1, f)
         # 5. step
         kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist[r])
         rejected = False

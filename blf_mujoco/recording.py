@@ -198,8 +198,16 @@ class Recorder:
         self._preview_cap = max(2048, PREVIEW_BYTES // (8 * layout.width))
         self._last: np.ndarray | None = None
 
-    def consume(self, rows: np.ndarray, k0: int, last: bool) -> None:
-        """Rows of the periods k0 .. k0 + len(rows) - 1; ``last``: the run ends with them."""
+    @property
+    def takes_rows(self) -> bool:
+        """Whether :meth:`consume` would keep every row it is given (then a caller may hand its
+        block over, ``owned``, instead of having it copied)."""
+        return self.every == 1 and getattr(self.sink, "keeps_rows", True)
+
+    def consume(self, rows: np.ndarray, k0: int, last: bool, owned: bool = False) -> None:
+        """Rows of the periods k0 .. k0 + len(rows) - 1; ``last``: the run ends with them.
+        ``owned``: the caller hands ``rows`` over (it writes no more into them), so they are kept
+        without a copy."""
         m = len(rows)
         if not m:
             return
@@ -207,7 +215,7 @@ class Recorder:
         if not getattr(self.sink, "keeps_rows", True):
             kept = rows[:0]
         elif self.every == 1:
-            kept = rows.copy()
+            kept = rows if owned else rows.copy()
         else:
             keep = (k0 + np.arange(m)) % self.every == 0
             if last:

@@ -53,7 +53,8 @@ class PlantView(NamedTuple):
     qfrc_applied: np.ndarray  # N m, the disturbance
     lo: np.ndarray  # N m, ctrlrange
     hi: np.ndarray  # N m
-    rhs: np.ndarray  # (2, n) N m, scratch for f and q''
+    rhs: np.ndarray  # (2, n) N m, scratch: the right-hand sides of f and q''
+    sol: np.ndarray  # (2, n) rad/s^2, scratch: their solutions
     substeps: int  # physics steps per control period
     score_qdd: bool  # compute q'' (the ``qdd`` column): only where it is recorded (metrics.needs_qdd)
 
@@ -111,6 +112,8 @@ class BLFLaw(NamedTuple):
     xi_update: np.ndarray  # the learning signal the update gets (xi, masked by anti-windup)
     minv_tau: np.ndarray  # rad/s^2, M_n^-1 tau_a: the nominal model's input acceleration
     tau_c: np.ndarray  # N m, scratch: tau_a = the command clipped to +-tau_d
+    rhs3: np.ndarray  # (3, n) scratch: e3, xi, tau_a, solved at once (kernels.blf_torque)
+    sol3: np.ndarray  # (3, n) scratch: their solutions
     hold: float  # 0: a barrier reached stops the run; in (0, 1): the fallback's held fraction (kernels.blf_errors)
 
 
@@ -182,7 +185,8 @@ def placeholder_law() -> tuple[BLFLaw, NominalView, NNView]:
     z = np.zeros(1)
     law = BLFLaw(lambda1=z, k1=z, k2=z, k3=z, lambda2=0.0, decay=0.0, k3dt=z, e1=z, alpha1=z, e2=z,
                  alpha1_dot=z, xi=z, s=z, X=np.zeros(2), v=z, tau_r=z, e3_state=z, e3=z, minv_e3=z, u=z,
-                 f_hat=z, tau_d=z, anti_windup=False, xi_update=np.zeros(1), minv_tau=z, tau_c=z, hold=0.0)
+                 f_hat=z, tau_d=z, anti_windup=False, xi_update=np.zeros(1), minv_tau=z, tau_c=z,
+                 rhs3=np.zeros((3, 1)), sol3=np.zeros((3, 1)), hold=0.0)
     return law, NominalView(m=0, d=0, qpos=z, M=np.zeros((1, 1))), no_nn(1)
 
 

@@ -97,6 +97,7 @@ class BLFController(Controller):
         # model says the torque does (composite learning predicts with it; the metrics score f_u with
         # it, docs/composite.md).
         self._tau_c = z()
+        self._rhs3, self._sol3 = np.zeros((3, n)), np.zeros((3, n))  # one solve for u, minv_e3, minv_tau
         self._tau0 = z()
         self.nn_time_ns = 0  # time spent in the approximator (Python engine), for its share of a step
         self.signals = dict(zip(self.SIGNALS, self.signal_table))
@@ -117,7 +118,7 @@ class BLFController(Controller):
         kernels.blf_torque(nm.model._address, nm.data._address, nm.data.qpos, nm.M, q, self.e2,
                            self.s, self.f_hat, self.lambda2, self.v, self.tau_r, self.e3_state,
                            self.e3, tau, self.xi, self.minv_e3, self.u, self.k3, self.decay,
-                           self.k3dt)
+                           self.k3dt, self.tau_d, self._tau_c, self.minv_tau, self._rhs3, self._sol3)
 
     # ------------------------------------------------------------------ interface
     def reset(self, q, qd, ref: RefSample) -> None:
@@ -156,9 +157,7 @@ class BLFController(Controller):
         t0 = time.perf_counter_ns()
         self.approximator.evaluate(self.X, self.f_hat)  # (28)
         t1 = time.perf_counter_ns()
-        self._torque(q, tau)  # (12), (19)
-        nm = self.nominal
-        kernels.applied_input(nm.model._address, nm.data._address, tau, self.tau_d, self._tau_c, self.minv_tau)
+        self._torque(q, tau)  # (12), (19), and M_n^-1 tau_a
         t2 = time.perf_counter_ns()
         a = self.approximator
         if a.composite is not None:  # (C1)-(C2) of docs/composite.md: what the update predicts
@@ -184,6 +183,7 @@ class BLFController(Controller):
                           tau_r=self.tau_r, e3_state=self.e3_state, e3=self.e3, minv_e3=self.minv_e3,
                           u=self.u, f_hat=self.f_hat, tau_d=self.tau_d, anti_windup=self.anti_windup,
                           xi_update=self.xi_update, minv_tau=self.minv_tau, tau_c=self._tau_c,
+                          rhs3=self._rhs3, sol3=self._sol3,
                           hold=self.breakdown_hold if self.on_breakdown == "continue" else 0.0)
         nom = views.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
         return law, nom, nn, self.signal_table
