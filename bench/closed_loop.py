@@ -1,24 +1,30 @@
 """Cost per control step of the closed loop against a bare MuJoCo step, side by side.
 
-    python bench/closed_loop.py [--repeats 5] [--steps 20000]
+    python bench/closed_loop.py [--repeats 7] [--steps 20000]
 
-For each arm (the one-link arm, the two-link arm, Panda) and in one process, interleaved and
+For each shipped arm (the one-link and two-link arms, the 4-link serial arm, UR5, Panda, xArm7:
+their scenarios, all at 1 kHz with the NN of the scenario) and in one process, interleaved and
 repeated, it times:
 
-  bare, Python loop     ``mujoco.mj_step(m, d)`` in a Python for-loop, constant ctrl
-  bare, compiled loop   the same mj_step called from a numba loop (MuJoCo's own cost)
-  closed loop, compiled the one loop (blf_mujoco/loop.py) with the BLF law + NN compiled in it:
-                        observe, control, actuate, score, step, record, check, and the recording
-                        of each block (online metrics, the kept rows)
-  closed loop, Python   the same loop with the controller called back into Python each step
-                        (sim.engine = "python": the way every other controller runs)
+  mj_step, Python loop    ``d.ctrl[:] = u; mujoco.mj_step(m, d)`` in a Python for-loop, replaying
+                          the torques the closed loop applied, from its initial state (the same
+                          trajectory, so the same physics: no joint limit reached that the closed
+                          loop does not reach)
+  mj_step, compiled loop  the same, called from a numba loop (MuJoCo's own cost)
+  closed loop, compiled   the one loop (blf_mujoco/loop.py) with the BLF law + NN compiled in it:
+                          observe, control (the nominal model's CRB and a solve, the NN), actuate,
+                          score, step, record, check, and the recording of each block (online
+                          metrics, the kept rows, the parameter change per period)
+  closed loop, Python     the same loop with the controller called back into Python each step
+                          (sim.engine = "python": the way every other controller runs)
 
-and the NN's share of the compiled loop's time (``nn_time_share`` of the run's metrics: the NN's
-evaluate and update are timed inside the compiled loop with the monotonic clock).
-
-and prints the median microseconds per control step, the ratio closed/bare (the target is
-<= 1.5 for Panda at 1 kHz with the online NN, against the Python-loop mj_step a user would write)
-and the real-time factor. Control and physics run at 1 kHz in all three (the kHz column).
+Each is timed twice: the wall clock (``time.perf_counter``; the closed loop's is the run's own
+``wall_time_s``) and the thread's CPU time (``time.thread_time``; for the closed loop over the
+same region, ``Loop.step_to`` and ``Loop.finish``), which leaves out the time the process waited
+for a core on a shared machine. It prints the medians in microseconds per control step, the
+closed loop's ratio to mj_step in a compiled loop (the target: Panda <= 1.45, every arm <= 1.7)
+and to mj_step in a Python loop, the real-time factor and the NN's share of the compiled loop
+(``nn_time_share``: the NN's evaluate and update timed inside the loop).
 """
 
 from __future__ import annotations
@@ -29,9 +35,10 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 from numba import njit
 
-from blf_mujoco import kernels, runner, scenario
+from blf_mujoco import kernels, loop, runner, scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 ARMS = [
@@ -40,93 +47,153 @@ ARMS = [
     ("two_link", "two_link_sine", ["sim.timestep=0.001", "controller.k2=1.0", "controller.k3=[3.0, 0.8]",
                                    'controller.approximator={kind="lwnn", layout="online", mu=0.4, '
                                    'eta=1000.0, c_theta=1000.0}']),
+    ("serial_arm4", "serial_arm4_sine", []),
+    ("ur5", "ur5_sine", []),
     ("panda", "panda_sine", []),
+    ("xarm7", "xarm7_sine", []),
 ]
 
 
 @njit
-def _bare_compiled(m, d, steps):
-    for _ in range(steps):
+def _bare_compiled(m, d, ctrl_in, ctrl):
+    for k in range(ctrl.shape[0]):
+        for i in range(ctrl_in.shape[0]):
+            ctrl_in[i] = ctrl[k, i]
         kernels.mj_step(m, d)
 
 
-def bare_python(model, steps) -> float:
+def _data(model, start):
     data = mujoco.MjData(model)
-    data.ctrl[:] = 0.1
-    t = time.perf_counter()
-    for _ in range(steps):
+    data.qpos[:], data.qvel[:] = start
+    return data
+
+
+def bare_python(model, start, ctrl) -> tuple[float, float]:
+    """(wall, CPU) seconds per mj_step in a Python loop, from the state ``start`` = (q0, q'0)
+    with the torques ``ctrl`` (one row a step)."""
+    data = _data(model, start)
+    t, c = time.perf_counter(), time.thread_time()
+    for row in ctrl:
+        data.ctrl[:] = row
         mujoco.mj_step(model, data)
-    return (time.perf_counter() - t) / steps
+    return (time.perf_counter() - t) / len(ctrl), (time.thread_time() - c) / len(ctrl)
 
 
-def bare_compiled(model, steps) -> float:
-    data = mujoco.MjData(model)
-    data.ctrl[:] = 0.1
-    t = time.perf_counter()
-    _bare_compiled(model._address, data._address, steps)
-    return (time.perf_counter() - t) / steps
+def bare_compiled(model, start, ctrl) -> tuple[float, float]:
+    """(wall, CPU) seconds per mj_step in a compiled loop, as :func:`bare_python`."""
+    data = _data(model, start)
+    t, c = time.perf_counter(), time.thread_time()
+    _bare_compiled(model._address, data._address, data.ctrl, ctrl)
+    return (time.perf_counter() - t) / len(ctrl), (time.thread_time() - c) / len(ctrl)
 
 
-def closed(path, overrides, steps, engine) -> tuple[float, dict]:
+_CPU = [0.0]  # the thread's CPU seconds inside Loop.step_to and Loop.finish (the run's timed region)
+
+
+def _cpu_timed(method):
+    def timed(*args, **kwargs):
+        c = time.thread_time()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            _CPU[0] += time.thread_time() - c
+    return timed
+
+
+loop.Loop.step_to = _cpu_timed(loop.Loop.step_to)
+loop.Loop.finish = _cpu_timed(loop.Loop.finish)
+
+
+def closed(path, overrides, steps, engine) -> tuple[float, float, dict, runner.RunResult]:
+    """(wall, CPU) seconds per control step of the closed loop, the run's metrics and result."""
     dt = scenario.resolve(scenario.load(path, overrides)).control_dt
     t_end = steps * dt
     scn = scenario.load(path, overrides + [f"sim.t_end={t_end}", f'sim.engine="{engine}"',
                                            f"metrics.settle_time={t_end / 2}"])
-    res = scenario.resolve(scn)
-    setup = runner.build(res)
+    setup = runner.build(scenario.resolve(scn))
+    _CPU[0] = 0.0
     r = runner.simulate(setup)
     m = r.metrics
     if m["steps"] < steps:
         raise RuntimeError(f"{path.name}: the run stopped early ({m['stop_reason']})")
-    return m["wall_time_s"] / m["steps"], m
+    return m["wall_time_s"] / m["steps"], _CPU[0] / m["steps"], m, r
+
+
+def replay(model, r: runner.RunResult) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """The start state and the motors' inputs of a closed-loop run (ctrl = tau_applied clamped to
+    the ctrlrange, as the loop's plant step sets it): mj_step alone is timed on the same
+    trajectory, so it does the same physics (a constant ctrl would drive the arm into its joint
+    limits, where MuJoCo's constraint solver works and a step costs more)."""
+    lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+    ctrl = np.ascontiguousarray(np.clip(r.series["tau_applied"], lo, hi))
+    return (np.array(r.metrics["q0"]), np.array(r.metrics["qd0"])), ctrl
+
+
+KEYS = ("bare_py", "bare_cc", "closed_cc", "closed_py")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--steps", type=int, default=20000, help="control steps per timed run (1 kHz)")
+    ap.add_argument("--arms", nargs="*", default=[a[0] for a in ARMS], choices=[a[0] for a in ARMS],
+                    help="arms to time (default: all)")
     args = ap.parse_args()
     rows = []
     for arm, scen, extra in ARMS:
+        if arm not in args.arms:
+            continue
         path = ROOT / "blf_mujoco" / "scenarios" / f"{scen}.toml"
         res = scenario.resolve(scenario.load(path, extra))
         model = runner.build(res).plant.model
-        model_c = model
-        # Warm up every path once (numba compilation, caches).
-        bare_compiled(model_c, 10)
-        closed(path, extra, 200, "compiled")
-        samples = {k: [] for k in ("bare_py", "bare_cc", "closed_cc", "closed_py")}
+        # Warm up every path once (numba compilation, caches); the inputs mj_step is timed with.
+        closed(path, extra, 200, "python")
+        start, ctrl = replay(model, closed(path, extra, args.steps, "compiled")[3])
+        bare_compiled(model, start, ctrl[:10])
+        wall = {k: [] for k in KEYS}
+        cpu = {k: [] for k in KEYS}
         shares = []
         info = {}
         for _ in range(args.repeats):
-            samples["bare_py"].append(bare_python(model, args.steps))
-            samples["bare_cc"].append(bare_compiled(model_c, args.steps))
-            t, info = closed(path, extra, args.steps, "compiled")
-            samples["closed_cc"].append(t)
-            shares.append(info.get("nn_time_share", 0.0))
-            samples["closed_py"].append(closed(path, extra, args.steps, "python")[0])
-        med = {k: statistics.median(v) * 1e6 for k, v in samples.items()}  # us per step
-        med["nn_share"] = statistics.median(shares)
-        rows.append((arm, res.n, res.control_dt, med, info))
+            for key, f, a in (("bare_py", bare_python, (model, start, ctrl)),
+                              ("bare_cc", bare_compiled, (model, start, ctrl)),
+                              ("closed_cc", closed, (path, extra, args.steps, "compiled")),
+                              ("closed_py", closed, (path, extra, args.steps, "python"))):
+                w, c, *more = f(*a)
+                wall[key].append(w)
+                cpu[key].append(c)
+                if key == "closed_cc":
+                    info = more[0]
+                    shares.append(info.get("nn_time_share", 0.0))
+        med = {clock: {k: statistics.median(v) * 1e6 for k, v in d.items()}  # us per step
+               for clock, d in (("wall", wall), ("cpu", cpu))}
+        rows.append((arm, res.n, res.control_dt, med, statistics.median(shares), info))
 
-    print(f"median over {args.repeats} interleaved repeats of {args.steps} control steps; "
-          f"microseconds per control step")
-    head = (f"{'arm':9s} {'n':>2s} {'kHz':>4s} {'bare py':>8s} {'bare cc':>8s} {'loop cc':>8s} {'loop py':>8s} "
-            f"{'cc/bare py':>10s} {'cc/bare cc':>10s} {'py/bare py':>10s} {'RTF cc':>7s} "
-            f"{'NN share':>8s} {'fields':>6s} {'active':>6s}")
-    print(head)
-    print("-" * len(head))
-    for arm, n, dt, med, info in rows:
-        share = med["nn_share"]
-        print(f"{arm:9s} {n:2d} {1e-3 / dt:4.0f} {med['bare_py']:8.2f} {med['bare_cc']:8.2f} {med['closed_cc']:8.2f} "
-              f"{med['closed_py']:8.2f} {med['closed_cc'] / med['bare_py']:10.2f} "
-              f"{med['closed_cc'] / med['bare_cc']:10.2f} {med['closed_py'] / med['bare_py']:10.2f} "
-              f"{dt * 1e6 / med['closed_cc']:7.0f} {share:8.0%} {info.get('neurons', 0):6d} "
-              f"{info.get('active_fields_mean', 0):6.1f}")
-    print("\nbare py: mujoco.mj_step in a Python loop; bare cc: mj_step in a compiled loop;")
-    print("loop cc / loop py: full closed loop (controller, NN, step, recording), compiled / Python engine;")
-    print("RTF cc: real-time factor of the compiled closed loop (simulated time / wall time);")
-    print("NN share: the NN's evaluate + update time over the compiled loop's time (timed in the loop).")
+    import blf_mujoco
+
+    print(f"blf_mujoco from {Path(blf_mujoco.__file__).parent}; median over {args.repeats} interleaved "
+          f"repeats of {args.steps} control steps; microseconds per control step")
+    for clock, title in (("wall", "wall clock (time.perf_counter)"), ("cpu", "thread CPU time (time.thread_time)")):
+        print(f"\n{title}")
+        head = (f"{'arm':11s} {'n':>2s} {'kHz':>4s} {'mj_step py':>10s} {'mj_step cc':>10s} {'loop cc':>8s} "
+                f"{'loop py':>8s} {'cc/step cc':>10s} {'cc/step py':>10s} {'py/step py':>10s} {'RTF cc':>7s}"
+                + (f" {'NN share':>8s} {'fields':>6s} {'active':>6s}" if clock == "wall" else ""))
+        print(head)
+        print("-" * len(head))
+        for arm, n, dt, med, share, info in rows:
+            m = med[clock]
+            line = (f"{arm:11s} {n:2d} {1e-3 / dt:4.0f} {m['bare_py']:10.2f} {m['bare_cc']:10.2f} "
+                    f"{m['closed_cc']:8.2f} {m['closed_py']:8.2f} {m['closed_cc'] / m['bare_cc']:10.2f} "
+                    f"{m['closed_cc'] / m['bare_py']:10.2f} {m['closed_py'] / m['bare_py']:10.2f} "
+                    f"{dt * 1e6 / m['closed_cc']:7.0f}")
+            if clock == "wall":
+                line += f" {share:8.0%} {info.get('neurons', 0):6d} {info.get('active_fields_mean', 0):6.1f}"
+            print(line)
+    print("\nmj_step py / cc: mujoco.mj_step in a Python / a compiled loop; loop cc / py: the full closed")
+    print("loop (controller, NN, step, scoring, recording), compiled / Python engine; cc/step cc: the")
+    print("compiled closed loop over mj_step in a compiled loop (targets: Panda <= 1.45, every arm <= 1.7);")
+    print("cc/step py: over mj_step in a Python loop; RTF cc: simulated time / wall time of the compiled")
+    print("loop; NN share: the NN's evaluate + update over the compiled loop's time (timed in the loop).")
 
 
 if __name__ == "__main__":
