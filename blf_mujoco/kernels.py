@@ -407,6 +407,23 @@ def lwnn_update_composite(theta, active, na, wbar, phi, xi, dt_eta, c_theta, psi
     state[1] = nlive
 
 
+@njit(cache=True)
+def param_change(p, prev):
+    """(||p - prev||, ||p||), 2-norms over every entry summed in order, then prev = p: the
+    per-period parameter change of the loop (blf_mujoco/loop.py), without a temporary and without
+    BLAS (whose threads, woken for a long vector, compete with the loop for the cores)."""
+    a, b = p.reshape(p.size), prev.reshape(prev.size)
+    dsq = 0.0
+    psq = 0.0
+    for i in range(a.shape[0]):
+        x = a[i]
+        d = x - b[i]
+        dsq += d * d
+        psq += x * x
+        b[i] = x
+    return math.sqrt(dsq), math.sqrt(psq)
+
+
 # ------------------------------------------------------------------------------------ injection
 @njit(cache=True, inline="always")
 def measure(q, qd, nq, nqd, quant_q, quant_qd, qm, qdm):
@@ -460,11 +477,11 @@ def plant_f_accel(m, d, qfrc_passive, qfrc_bias, tau_applied, lo, hi, rhs2, sol2
 
 
 @njit(cache=True, inline="always")
-def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance):
-    """ctrl = clip(tau, lo, hi), qfrc_applied = disturbance; mj_step2; substeps - 1 plain steps;
-    mj_step1 for the next period."""
+def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance, r):
+    """ctrl = clip(tau, lo, hi), qfrc_applied = row r of the disturbance block; mj_step2;
+    substeps - 1 plain steps; mj_step1 for the next period."""
     for i in range(tau.shape[0]):
-        qfrc_applied[i] = disturbance[i]
+        qfrc_applied[i] = disturbance[r, i]
         ctrl[i] = clip(tau[i], lo[i], hi[i])
     mj_step2(m, d)
     for _ in range(substeps - 1):

@@ -282,9 +282,12 @@ class Loop:
 
     def _close_window(self) -> None:
         p = self._params
-        change, norm = float(np.linalg.norm(p - self._prev)), float(np.linalg.norm(p))
+        if p.flags.c_contiguous and p.dtype == np.float64:
+            change, norm = kernels.param_change(p, self._prev)  # and _prev = the parameters now
+        else:  # parameters held as a strided view or another dtype: numpy's norm
+            change, norm = float(np.linalg.norm(p - self._prev)), float(np.linalg.norm(p))
+            self._prev[:] = p
         self.param_change.append(change / norm if norm > 0 else (0.0 if change == 0 else math.inf))
-        self._prev[:] = p
         self._window += 1
         self._window_start = self.k
         self._next_boundary = self._boundary(self._window)

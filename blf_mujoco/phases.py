@@ -44,6 +44,7 @@ import ctypes
 import math
 
 import numba.experimental.function_type  # noqa: F401  (first-class functions: the Python callback)
+import numpy as np
 from numba import njit, types
 
 from blf_mujoco import kernels
@@ -105,33 +106,46 @@ NOT_CALLED = Callback(lambda k: CALLBACK_ERROR)  # the compiled law's placeholde
 
 
 # ----------------------------------------------------------------------------- the phases
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def observe(r, I, L, qpos, qvel):
     """Phase 1: the reference of block row r, and the measured state."""
-    n = qpos.shape[0]
-    for i in range(n):
-        L[_YD, i] = I.yd[r, i]
-        L[_YD_DOT, i] = I.yd_dot[r, i]
-        L[_YD_DDOT, i] = I.yd_ddot[r, i]
-    kernels.measure(qpos, qvel, I.noise_q[r], I.noise_qd[r], I.quant_q, I.quant_qd, L[_QM], L[_QDM])
+    _observe(r, I.yd, I.yd_dot, I.yd_ddot, I.noise_q, I.noise_qd, I.quant_q, I.quant_qd, L, qpos, qvel)
+
+
+@njit(cache=True, inline="always")
+def _observe(r, yd, yd_dot, yd_ddot, noise_q, noise_qd, quant_q, quant_qd, L, qpos, qvel):
+    """:func:`observe` on the block's arrays, read by element (no row views: each view of an
+    array costs a reference count, an atomic update, in every step); the measurement is
+    :func:`blf_mujoco.kernels.measure`'s arithmetic."""
+    for i in range(qpos.shape[0]):
+        L[_YD, i] = yd[r, i]
+        L[_YD_DOT, i] = yd_dot[r, i]
+        L[_YD_DDOT, i] = yd_ddot[r, i]
+        x = qpos[i] + noise_q[r, i]
+        if quant_q[i] > 0.0:
+            x = quant_q[i] * np.round(x / quant_q[i])
+        L[_QM, i] = x
+        v = qvel[i] + noise_qd[r, i]
+        if quant_qd[i] > 0.0:
+            v = quant_qd[i] * np.round(v / quant_qd[i])
+        L[_QDM, i] = v
 
 
 @njit(cache=True, inline="always")
 def _record(r, t, buf, L, C, counts):
     """Phase 6: row r of the record block = [t, L (row-major), C (row-major), n_active, n_fields]."""
-    row = buf[r]
-    row[0] = t
+    buf[r, 0] = t
     j = 1
     for a in range(L.shape[0]):
         for i in range(L.shape[1]):
-            row[j] = L[a, i]
+            buf[r, j] = L[a, i]
             j += 1
     for a in range(C.shape[0]):
         for i in range(C.shape[1]):
-            row[j] = C[a, i]
+            buf[r, j] = C[a, i]
             j += 1
-    row[j] = counts[0]
-    row[j + 1] = counts[1]
+    buf[r, j] = counts[0]
+    buf[r, j + 1] = counts[1]
 
 
 @njit(cache=True, inline="always")
@@ -163,6 +177,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     substeps, rhs1 = P.substeps, P.rhs[0]
     qfrc_applied, score_qdd = P.qfrc_applied, P.score_qdd
     dist, ring = I.dist, I.ring
+    yd_b, yd_dot_b, yd_ddot_b, noise_q, noise_qd, quant_q, quant_qd = (I.yd, I.yd_dot, I.yd_ddot, I.noise_q,
+                                                                      I.noise_qd, I.quant_q, I.quant_qd)
     qm, qdm, tau, tau_applied, tau_mj, f = L[_QM], L[_QDM], L[_TAU_CMD], L[_TAU_APPLIED], L[_TAU], L[_F]
     qdd = L[_QDD]
     yd, yd_dot, yd_ddot = L[_YD], L[_YD_DOT], L[_YD_DDOT]
@@ -184,7 +200,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
         t = k * dt
         r = k - b0
         # 1. observe
-        observe(r, I, L, qpos, qvel)
+        _observe(r, yd_b, yd_dot_b, yd_ddot_b, noise_q, noise_qd, quant_q, quant_qd, L, qpos, qvel)
         # 2. control
         if mode == 1:  # the compiled BLF law: the kernels BLFController calls, in its order
             code = kernels.blf_errors(qm, qdm, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, hold, e1, alpha1, e2,
@@ -262,7 +278,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
         else:
             kernels.plant_true_f(pm, pd, passive, bias, rhs1, f)
         # 5. step
-        kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist[r])
+        kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist, r)
         rejected = False
         for i in range(n):
             tau_mj[i] = applied_force[i]

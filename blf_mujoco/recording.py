@@ -229,6 +229,17 @@ class Recorder:
 
     def _add_preview(self, kept: np.ndarray) -> None:
         count = len(kept)
+        if isinstance(self.sink, MemorySink):
+            # The sink holds every kept row: only the stride is followed here (the preview holds
+            # kept row g where g % stride == 0, so ceil(rows / stride) of them), and
+            # :meth:`preview` takes those rows from the sink's blocks: the same rows, no copies.
+            self._preview_rows += count
+            self._preview_size = -(-self._preview_rows // self._preview_stride)
+            if self._preview_size > self._preview_cap:  # halve: keep every other row
+                self._preview_stride *= 2
+                self._preview_size = -(-self._preview_rows // self._preview_stride)
+            self._last = kept[-1:]
+            return
         if self._preview_stride == 1:
             part = kept  # held, not copied (the sink holds the same rows)
         else:
@@ -244,9 +255,15 @@ class Recorder:
 
     def preview(self) -> dict[str, np.ndarray]:
         """A bounded subset of the kept rows (the plots), always with the last row."""
-        if not self._preview:
+        parts = self._preview
+        if isinstance(self.sink, MemorySink):
+            parts, g0, stride = [], 0, self._preview_stride
+            for block in self.sink._blocks:
+                parts.append(block[(-g0) % stride::stride])
+                g0 += len(block)
+        if not self._preview_rows:
             return split(np.zeros((0, self.width)), self.layout, self.drop)
-        rows = np.concatenate(self._preview)
+        rows = np.concatenate(parts)
         if rows[-1, 0] != self._last[0, 0]:
             rows = np.concatenate([rows, self._last])
         return split(rows, self.layout, self.drop)

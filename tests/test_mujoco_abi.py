@@ -312,7 +312,8 @@ def test_plant_step_is_bit_identical_to_bindings(model):
         for period in range(4):
             tau = rng.uniform(1.5 * lo, 1.5 * hi)  # some beyond ctrlrange: clipped
             dist = 0.1 * rng.standard_normal(m.nv)
-            kernels.plant_step(m._address, a._address, a.ctrl, tau, lo, hi, substeps, a.qfrc_applied, dist)
+            kernels.plant_step(m._address, a._address, a.ctrl, tau, lo, hi, substeps, a.qfrc_applied,
+                               np.stack([np.zeros(m.nv), dist]), 1)  # row 1 of a disturbance block
             np.clip(tau, lo, hi, out=b.ctrl)
             b.qfrc_applied[:] = dist
             mujoco.mj_step2(m, b)
