@@ -129,6 +129,17 @@ def replay(model, r: runner.RunResult) -> tuple[tuple[np.ndarray, np.ndarray], n
     return (np.array(r.metrics["q0"]), np.array(r.metrics["qd0"])), ctrl
 
 
+def constrained_steps(model, start, ctrl) -> int:
+    """Steps of mj_step with constraints active (``nefc > 0``: a joint at its limit) under ``ctrl``."""
+    data = _data(model, start)
+    hits = 0
+    for row in ctrl:
+        data.ctrl[:] = row
+        mujoco.mj_step(model, data)
+        hits += data.nefc > 0
+    return int(hits)
+
+
 KEYS = ("bare_py", "bare_cc", "closed_cc", "closed_py")
 
 
@@ -150,6 +161,7 @@ def main() -> None:
         closed(path, extra, 200, "python")
         start, ctrl = replay(model, closed(path, extra, args.steps, "compiled")[3])
         bare_compiled(model, start, ctrl[:10])
+        limits = (constrained_steps(model, start, ctrl), constrained_steps(model, start, np.full_like(ctrl, 0.1)))
         wall = {k: [] for k in KEYS}
         cpu = {k: [] for k in KEYS}
         shares = []
@@ -167,7 +179,7 @@ def main() -> None:
                     shares.append(info.get("nn_time_share", 0.0))
         med = {clock: {k: statistics.median(v) * 1e6 for k, v in d.items()}  # us per step
                for clock, d in (("wall", wall), ("cpu", cpu))}
-        rows.append((arm, res.n, res.control_dt, med, statistics.median(shares), info))
+        rows.append((arm, res.n, res.control_dt, med, statistics.median(shares), info, limits))
 
     import blf_mujoco
 
@@ -177,23 +189,26 @@ def main() -> None:
         print(f"\n{title}")
         head = (f"{'arm':11s} {'n':>2s} {'kHz':>4s} {'mj_step py':>10s} {'mj_step cc':>10s} {'loop cc':>8s} "
                 f"{'loop py':>8s} {'cc/step cc':>10s} {'cc/step py':>10s} {'py/step py':>10s} {'RTF cc':>7s}"
-                + (f" {'NN share':>8s} {'fields':>6s} {'active':>6s}" if clock == "wall" else ""))
+                + (f" {'NN share':>8s} {'fields':>6s} {'active':>6s} {'limits':>13s}" if clock == "wall" else ""))
         print(head)
         print("-" * len(head))
-        for arm, n, dt, med, share, info in rows:
+        for arm, n, dt, med, share, info, limits in rows:
             m = med[clock]
             line = (f"{arm:11s} {n:2d} {1e-3 / dt:4.0f} {m['bare_py']:10.2f} {m['bare_cc']:10.2f} "
                     f"{m['closed_cc']:8.2f} {m['closed_py']:8.2f} {m['closed_cc'] / m['bare_cc']:10.2f} "
                     f"{m['closed_cc'] / m['bare_py']:10.2f} {m['closed_py'] / m['bare_py']:10.2f} "
                     f"{dt * 1e6 / m['closed_cc']:7.0f}")
             if clock == "wall":
-                line += f" {share:8.0%} {info.get('neurons', 0):6d} {info.get('active_fields_mean', 0):6.1f}"
+                line += (f" {share:8.0%} {info.get('neurons', 0):6d} {info.get('active_fields_mean', 0):6.1f}"
+                         f" {limits[0]:6d}/{limits[1]:6d}")
             print(line)
     print("\nmj_step py / cc: mujoco.mj_step in a Python / a compiled loop; loop cc / py: the full closed")
     print("loop (controller, NN, step, scoring, recording), compiled / Python engine; cc/step cc: the")
     print("compiled closed loop over mj_step in a compiled loop (targets: Panda <= 1.45, every arm <= 1.7);")
     print("cc/step py: over mj_step in a Python loop; RTF cc: simulated time / wall time of the compiled")
-    print("loop; NN share: the NN's evaluate + update over the compiled loop's time (timed in the loop).")
+    print("loop; NN share: the NN's evaluate + update over the compiled loop's time (timed in the loop);")
+    print("limits: steps with a joint at its limit (MuJoCo's constraints active) when mj_step replays the")
+    print("closed loop's torques / under a constant ctrl of 0.1 (the baseline this bench used before).")
 
 
 if __name__ == "__main__":
