@@ -191,6 +191,9 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     tau_d, anti_windup, xi_update, hold = law.tau_d, law.anti_windup, law.xi_update, law.hold
     nm, nd, nqpos, nM = nom.m, nom.d, nom.qpos, nom.M
     nn_on, nf = nn.kind == 1, nn.nf
+    n_offset, n_scale, n_centers, n_mu2, n_theta = nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta
+    n_mu2_new, n_allocate, n_w_gen, n_xn, n_active = nn.mu2_new, nn.allocate, nn.w_gen, nn.xn, nn.active
+    n_wbar, n_phi, n_dt_eta, n_c_theta = nn.wbar, nn.phi, nn.dt_eta, nn.c_theta
     cv = nn.composite
     comp_on, psi_f, last, live, cstate = cv.on, cv.psi_f, cv.last, cv.live, cv.state
     qd_prev, a_f, b_f, eps = cv.qd_prev, cv.a_f, cv.b_f, cv.eps
@@ -225,9 +228,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 timed = nn_on and nn_ns[2] % NN_TIMED_EVERY == 0  # the NN's time, sampled
                 t0 = kernels.monotonic_ns(clock) if timed else 0
                 if nn_on:
-                    na = kernels.lwnn_evaluate(X, nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta, nf,
-                                               nn.mu2_new, nn.allocate, nn.w_gen, nn.xn, nn.active, nn.wbar,
-                                               nn.phi, f_hat)
+                    na = kernels.lwnn_evaluate(X, n_offset, n_scale, n_centers, n_mu2, n_theta, nf, n_mu2_new,
+                                               n_allocate, n_w_gen, n_xn, n_active, n_wbar, n_phi, f_hat)
                 t1 = kernels.monotonic_ns(clock) if timed else 0
                 kernels.blf_torque(nm, nd, nqpos, nM, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
                                    xi, minv_e3, u, k3_, decay, k3dt, tau_d, tau_c, minv_tau, rhs3, sol3)
@@ -235,13 +237,12 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 if nn_on:
                     kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)
                     if comp_on:  # composite learning, as BLFController.compute and the LWNN's update
-                        kernels.lwnn_update_composite(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update,
-                                                      nn.dt_eta, nn.c_theta, psi_f, last, live, cstate, qdm,
+                        kernels.lwnn_update_composite(n_theta, n_active, na, n_wbar, n_phi, xi_update,
+                                                      n_dt_eta, n_c_theta, psi_f, last, live, cstate, qdm,
                                                       qd_prev, a_f, minv_tau, b_f, eps, c_alpha, c_inv_dt,
                                                       c_dt_gain, c_horizon)
                     else:
-                        kernels.lwnn_update(nn.theta, nn.active, na, nn.wbar, nn.phi, xi_update, nn.dt_eta,
-                                            nn.c_theta)
+                        kernels.lwnn_update(n_theta, n_active, na, n_wbar, n_phi, xi_update, n_dt_eta, n_c_theta)
                     if timed:
                         nn_ns[0] += t1 - t0 + kernels.monotonic_ns(clock) - t2
                         nn_ns[1] += 1
