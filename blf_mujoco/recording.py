@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blf_mujoco.loop import LOOP_SIGNALS
+from blf_mujoco.views import LOOP_SIGNALS
 
 #: Largest preview kept for the plots (bytes).
 PREVIEW_BYTES = 8 * 2**20
@@ -198,8 +198,16 @@ class Recorder:
         self._preview_cap = max(2048, PREVIEW_BYTES // (8 * layout.width))
         self._last: np.ndarray | None = None
 
-    def consume(self, rows: np.ndarray, k0: int, last: bool) -> None:
-        """Rows of the periods k0 .. k0 + len(rows) - 1; ``last``: the run ends with them."""
+    @property
+    def takes_rows(self) -> bool:
+        """Whether :meth:`consume` would keep every row it is given (then a caller may hand its
+        block over, ``owned``, instead of having it copied)."""
+        return self.every == 1 and getattr(self.sink, "keeps_rows", True)
+
+    def consume(self, rows: np.ndarray, k0: int, last: bool, owned: bool = False) -> None:
+        """Rows of the periods k0 .. k0 + len(rows) - 1; ``last``: the run ends with them.
+        ``owned``: the caller hands ``rows`` over (it writes no more into them), so they are kept
+        without a copy."""
         m = len(rows)
         if not m:
             return
@@ -207,7 +215,7 @@ class Recorder:
         if not getattr(self.sink, "keeps_rows", True):
             kept = rows[:0]
         elif self.every == 1:
-            kept = rows.copy()
+            kept = rows if owned else rows.copy()
         else:
             keep = (k0 + np.arange(m)) % self.every == 0
             if last:
@@ -221,6 +229,17 @@ class Recorder:
 
     def _add_preview(self, kept: np.ndarray) -> None:
         count = len(kept)
+        if isinstance(self.sink, MemorySink):
+            # The sink holds every kept row: only the stride is followed here (the preview holds
+            # kept row g where g % stride == 0, so ceil(rows / stride) of them), and
+            # :meth:`preview` takes those rows from the sink's blocks: the same rows, no copies.
+            self._preview_rows += count
+            self._preview_size = -(-self._preview_rows // self._preview_stride)
+            if self._preview_size > self._preview_cap:  # halve: keep every other row
+                self._preview_stride *= 2
+                self._preview_size = -(-self._preview_rows // self._preview_stride)
+            self._last = kept[-1:]
+            return
         if self._preview_stride == 1:
             part = kept  # held, not copied (the sink holds the same rows)
         else:
@@ -236,9 +255,15 @@ class Recorder:
 
     def preview(self) -> dict[str, np.ndarray]:
         """A bounded subset of the kept rows (the plots), always with the last row."""
-        if not self._preview:
+        parts = self._preview
+        if isinstance(self.sink, MemorySink):
+            parts, g0, stride = [], 0, self._preview_stride
+            for block in self.sink._blocks:
+                parts.append(block[(-g0) % stride::stride])
+                g0 += len(block)
+        if not self._preview_rows:
             return split(np.zeros((0, self.width)), self.layout, self.drop)
-        rows = np.concatenate(self._preview)
+        rows = np.concatenate(parts)
         if rows[-1, 0] != self._last[0, 0]:
             rows = np.concatenate([rows, self._last])
         return split(rows, self.layout, self.drop)
