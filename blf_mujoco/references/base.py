@@ -26,27 +26,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from blf_mujoco.references import checks
+from blf_mujoco.references.sample import RefSample, block_times  # noqa: F401  (re-exported)
 from blf_mujoco.registry import Registry
 from blf_mujoco.schema import StrictModel
 
 if TYPE_CHECKING:  # pragma: no cover
     import mujoco
-
-
-class RefSample:
-    """y_d (rad), y_d' (rad/s), y_d'' (rad/s^2) at one instant, as length-n arrays."""
-
-    __slots__ = ("yd", "yd_dot", "yd_ddot")
-
-    def __init__(self, n: int):
-        self.yd = np.zeros(n)
-        self.yd_dot = np.zeros(n)
-        self.yd_ddot = np.zeros(n)
-
-
-def block_times(k0: int, dt: float, rows: int) -> np.ndarray:
-    """t = (k0 + i) dt, i = 0 .. rows - 1 (s): the loop's instants, one product per row."""
-    return (k0 + np.arange(rows)) * dt
 
 
 class Reference(ABC):

@@ -6,12 +6,22 @@ into the problems :meth:`~blf_mujoco.references.Reference.check` returns."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from blf_mujoco.references.base import Reference
+from blf_mujoco.references.sample import RefSample
+
+
+class Reference(Protocol):
+    """What the checks need of a reference (:class:`blf_mujoco.references.Reference`, which calls
+    them): its joint count, the key its problems are reported on, one instant and a block."""
+
+    n: int
+    check_key: str
+
+    def sample(self, t: float, out: RefSample) -> RefSample: ...
+    def fill(self, k0: int, dt: float, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray) -> None: ...
 
 #: Sampling step (s) of :meth:`Reference.check` and :meth:`Reference.peak_acceleration`.
 CHECK_DT = 1e-3
@@ -36,7 +46,6 @@ def box_problems(key: str, n: int, A, tA, Y, tY, b1, b2) -> list[tuple[str, str]
 
 def dense_samples(ref: Reference, t_end: float, dt: float):
     """Yield (t, yd, yd_dot, yd_ddot) blocks sampled every ``dt`` over [0, t_end] (t_end included)."""
-    from blf_mujoco.references.base import RefSample
 
     steps = int(np.floor(t_end / dt + 1e-9)) + 1
     block = 4096
