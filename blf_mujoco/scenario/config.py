@@ -162,9 +162,14 @@ class Scenario:
         return ScenarioError(self.source, key, message)
 
     def to_dict(self) -> dict:
-        d = self.cfg.model_dump(mode="python")
-        d["controller"] = self.controller.model_dump(mode="python")
-        d["model"]["params"] = self.model_params.model_dump(mode="python")
-        d["reference"] = self.reference.model_dump(mode="python")
-        return d
+        return scenario_tables(self)
 
+
+def scenario_tables(scn) -> dict:
+    """The tables of a scenario file for a :class:`Scenario` or a resolved one (anything with
+    ``cfg``, ``controller``, ``model_params`` and ``reference``): what ``to_toml`` writes."""
+    d = scn.cfg.model_dump(mode="python")
+    d["controller"] = scn.controller.model_dump(mode="python")
+    d["model"]["params"] = scn.model_params.model_dump(mode="python")
+    d["reference"] = scn.reference.model_dump(mode="python")
+    return d

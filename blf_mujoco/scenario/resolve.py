@@ -10,7 +10,7 @@ import numpy as np
 
 from blf_mujoco import arms, resources
 from blf_mujoco.errors import ConfigValueError
-from blf_mujoco.scenario.config import SETTLE_FRACTION, ConstraintsCfg, Scenario, ScenarioCfg
+from blf_mujoco.scenario.config import SETTLE_FRACTION, ConstraintsCfg, Scenario, ScenarioCfg, scenario_tables
 from blf_mujoco.schema import StrictModel, broadcast_per_joint
 
 
@@ -41,11 +41,7 @@ class Resolved:
         return int(math.floor(self.cfg.sim.t_end / self.control_dt + 1e-9))
 
     def to_dict(self) -> dict:
-        d = self.cfg.model_dump(mode="python")
-        d["controller"] = self.controller.model_dump(mode="python")
-        d["model"]["params"] = self.model_params.model_dump(mode="python")
-        d["reference"] = self.reference.model_dump(mode="python")
-        return d
+        return scenario_tables(self)  # the per-joint values broadcast to length n
 
     def build_spec(self):
         """A fresh MjSpec of this scenario's model (call once per compiled instance)."""
