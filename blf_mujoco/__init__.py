@@ -11,25 +11,12 @@ Scripting experiments::
     r = blf_mujoco.run("paper_one_link", overrides=["controller.c_theta=10.0"])
     r.status, r.metrics["rms_e1_settled"], r.series["e1"]
 
-Layout (one module per concept):
-    scenario      strict TOML scenario loading and validation; shipped scenarios in ``scenarios/``
-    build         a resolved scenario -> plant, nominal model, reference, controller (a Setup)
-    loop          the control step, written once, compiled; its driver
-    recording     blocks of rows -> online metrics, series (memory or disk), the Observer interface
-    outputs       the run folder, whole or absent
-    runner        simulate, score, write: the API the CLI, compare and sweeps call
-    models        MJCF model registry (files in ``models/``), specs compiled for plant and nominal model
-    plant         the MuJoCo plant wrapper (the only place that reads ground truth) and the
-                  controller's own nominal model
-    references    reference kinds (a registry), evaluated in blocks; built from a ReferenceContext
-    injection     disturbances, sensor noise, model error, payload events
-    constraints   box constraints in the sign rule g(x) <= 0, violation counts and margins
-    approximators function approximators for f (the locally weighted NN of sect. 3.2)
-    controllers   controllers behind one small interface and a registry (the BLF law of (6)-(19))
-    kernels       per-step arithmetic and MuJoCo's C functions for numba
-    metrics       metrics accumulated online over every control period
-    plots         the paper's Fig. 1 panels
-    cli           the ``blf-mujoco`` command
+Layout (one module per concept, each layer importing only those below it): the map of the
+modules and of one run's data flow is docs/architecture.md (tests/test_architecture.py keeps it
+true). In short: ``scenario/`` loads and validates, ``build`` turns a resolved scenario into a
+plant, a nominal model, a reference and a controller, ``phases``/``loop`` run the one control step,
+``recording`` and ``metrics`` score it online, ``runner`` writes the run folder (``outputs``);
+``arms/``, ``references/``, ``approximators/`` and ``controllers/`` hold the registered kinds.
 """
 
 from __future__ import annotations

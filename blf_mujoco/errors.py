@@ -40,7 +40,7 @@ class ScenarioError(Exception):
     (:func:`printable`), whatever bytes the file or the command line held.
     """
 
-    #: The status of a batch point refused with this error (blf_mujoco/batch.py).
+    #: The status of a batch point refused with this error (blf_mujoco/batch/).
     status = "invalid"
 
     def __init__(self, source: str, key: str, message: str):

@@ -4,7 +4,7 @@ shipped scenario.
     python -m blf_mujoco.experiments.feasibility_validation [--draws N] [--t-end S] [--workers N]
         [--out DIR] [--docs docs/feasibility.md] [--scenarios a,b]
 
-For each shipped scenario (blf_mujoco/scenarios/*.toml, BLF controller) and each seed 0..N-1, the
+For each shipped scenario (scenarios/*.toml, BLF controller) and each seed 0..N-1, the
 initial state is drawn inside D by the scenario's own generator (``initial.random =
 "around_reference"`` with spread_q = k1/2 and spread_qd = (k2 - lambda1 k1)/2 per joint, clipped to
 D, so that abs(e1(0)) <= k1/2 and abs(e2(0)) <= k2/2: inside the barriers; uniform draws in the
