@@ -163,3 +163,17 @@ def test_shipped_suites_validate():
         cfg, _, arms = benchmark.load(name)
         assert arms and cfg.conditions
     assert {"default", "quick"} <= set(benchmark.shipped_suites())
+
+
+def test_docs_figures_folder_holding_foreign_files_is_refused_before_anything_runs(tmp_path):
+    """--docs PAGE writes PAGE_figures/ whole: a folder there with files this tool did not write is
+    one line on --docs before the first run (not after the whole suite), nothing written."""
+    docs = tmp_path / "docs" / "page.md"
+    (tmp_path / "docs" / "page_figures").mkdir(parents=True)
+    (tmp_path / "docs" / "page_figures" / "mine.png").write_bytes(b"x")
+    out = tmp_path / "out"
+    with pytest.raises(ScenarioError) as err:
+        benchmark.run_benchmark("quick", out, workers=1, progress=False, docs=docs)
+    assert err.value.key == "--docs" and "mine.png" in str(err.value)
+    assert not out.exists() and not docs.exists()
+    assert [p.name for p in (tmp_path / "docs" / "page_figures").iterdir()] == ["mine.png"]

@@ -151,8 +151,9 @@ def run_benchmark(path: str | Path, out: Path | None = None, executor: str = "lo
     cfg, spath, arms = load(path)
     source = str(spath)
     batch.check_workers(workers, yes)
-    if docs is not None:
+    if docs is not None:  # the page and its figures' folder, both checked before anything runs
         outputs.check_output_file(Path(docs), "--docs", source, "benchmark", inputs=[spath, *arms.values()])
+        outputs.check_output_path(figures_folder(Path(docs)), "--docs", source, folder=True, replaces=True)
     cells = plan_cells(cfg, source, arms)
     n_runs = count(cells, cfg)
     batch.check_size(n_runs, yes, "runs (conditions x arms x seeds x controllers)", source, "benchmark.seeds")
@@ -219,7 +220,7 @@ def run_benchmark(path: str | Path, out: Path | None = None, executor: str = "lo
     if docs is not None:
         docs = Path(docs)
         docs.parent.mkdir(parents=True, exist_ok=True)
-        fig_dir = docs.parent / f"{docs.stem}_figures"
+        fig_dir = figures_folder(docs)
         folder = outputs.RunFolder(fig_dir, source, what="--docs", kind="figures")
         with folder.writing() as staging:
             for f in figs:
@@ -227,6 +228,12 @@ def run_benchmark(path: str | Path, out: Path | None = None, executor: str = "lo
         outputs.write_atomic(docs, markdown(cfg, spath, summary, cmd, cells, fig_dir.name))
     return summary
 
+
+
+def figures_folder(docs: Path) -> Path:
+    """Where ``--docs PAGE`` puts the page's figures: ``PAGE_figures/`` beside it (a folder this tool
+    writes whole, with its manifest)."""
+    return docs.parent / f"{docs.stem}_figures"
 
 
 # ----------------------------------------------------------------------------------------- CLI
