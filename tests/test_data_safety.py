@@ -372,6 +372,20 @@ def test_a_point_of_other_code_is_rerun(tmp_path, monkeypatch):
     assert s["resumed"] == 0 and s["stale"] == 2 and "the code changed" in next(iter(s["stale_reasons"]))
 
 
+def test_the_code_identity_is_the_same_in_every_process():
+    """A resumed batch is another process: its code identity must not depend on the hash seed (it
+    did when the shipped folders were hashed in a set's order, so about every other resume reran
+    every point as "the code changed")."""
+    import os
+    import subprocess
+    import sys
+
+    code = "from blf_mujoco.batch.points import code_identity; print(code_identity())"
+    ids = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "PYTHONHASHSEED": str(seed)}).stdout.strip() for seed in (1, 2, 3, 4)}
+    assert len(ids) == 1, ids
+
+
 def test_a_corrupt_metrics_json_is_rerun_not_a_traceback(tmp_path):
     from blf_mujoco import sweep
 

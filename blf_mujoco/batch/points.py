@@ -54,7 +54,8 @@ def code_identity() -> str:
     # The shipped models and scenarios (top-level folders in a checkout, package data in a wheel).
     from blf_mujoco import arms, scenario
 
-    for folder in {Path(arms.MODELS_DIR).resolve(), Path(scenario.SCENARIOS_DIR).resolve()}:
+    # In a fixed order (a set's order changes with the process's hash seed: the identity did too).
+    for folder in sorted({Path(arms.MODELS_DIR).resolve(), Path(scenario.SCENARIOS_DIR).resolve()}):
         if root not in folder.parents:
             for p in sorted(folder.rglob("*")):
                 if p.is_file() and "__pycache__" not in p.parts:
