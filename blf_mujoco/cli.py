@@ -269,20 +269,34 @@ def cmd_init(args) -> int:
     from blf_mujoco import starter
     from blf_mujoco.errors import ConfigValueError
 
+    summary = None
     try:
         joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
-        if args.out is None:
-            print(starter.starter(args.model, joints))
+        out = Path(args.out) if args.out is not None else None
+        if out is not None and out.exists():
+            raise ScenarioError("init", "--out", f"{args.out} exists: init does not overwrite a scenario")
+        folder = out.parent if out is not None else None
+        if args.tune is not None:
+            if args.tune < 1:
+                raise ConfigValueError("--tune", f"must be at least 1 trial, got {args.tune}")
+            study = Path(args.tune_out) if args.tune_out else Path("runs") / "tune" / f"init-{Path(args.model).stem}"
+            text, summary = starter.tuned_starter(args.model, joints, folder, args.tune, study, args.workers,
+                                                  progress=out is not None)
         else:
-            out = Path(args.out)
-            if out.exists():
-                raise ScenarioError("init", "--out", f"{args.out} exists: init does not overwrite a scenario")
-            text = starter.starter(args.model, joints, folder=out.parent)
+            text = starter.starter(args.model, joints, folder=folder)
+        if out is None:
+            print(text)
+        else:
             from blf_mujoco import outputs
 
             outputs.write_atomic(out, text)
     except ConfigValueError as exc:
         raise ScenarioError("init", exc.key, exc.message) from None
+    if summary is not None:
+        from blf_mujoco.tuning import one_line
+
+        print(one_line(summary), file=sys.stderr)
+        return 0 if summary["passed"] else 3
     return 0
 
 
@@ -386,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
     from blf_mujoco import benchmark
 
     benchmark.add_parser(sub, [common])
+    from blf_mujoco import tuning
+
+    tuning.add_parser(sub, [common])
     i = sub.add_parser("init", parents=[common], help="print a commented starter scenario for an arm "
                                                       "(limits, home pose, reference, gains scaled to it)")
     i.add_argument("model", help="a registered model (blf-mujoco list), or an arm file (.xml MJCF, .urdf)")
@@ -394,6 +411,11 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--out", metavar="FILE.toml", help="write the scenario here (refused if it exists) instead of "
                                                       "printing it; the arm file's path is written relative to "
                                                       "FILE's folder (printed: relative to the current directory)")
+    i.add_argument("--tune", type=int, metavar="N", help="then tune the BLF gains (lambda1-3, k3) with blf-mujoco tune: "
+                                                       "N trials on the starter's own run (exit 3 if no gains in range "
+                                                       "keep every constraint: the reason in one line)")
+    i.add_argument("--tune-out", metavar="DIR", help="the tuning study's folder (default runs/tune/init-<model>)")
+    i.add_argument("--workers", type=int, help="with --tune: local worker processes (default: all cores)")
     i.set_defaults(func=cmd_init)
     ls = sub.add_parser("list", parents=[common], help="list registered models, controllers, approximators, scenarios")
     ls.set_defaults(func=cmd_list)

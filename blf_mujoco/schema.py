@@ -30,6 +30,7 @@ from __future__ import annotations
 import datetime
 import math
 import re
+from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
@@ -202,6 +203,8 @@ class StrictModel(BaseModel):
     #: Keys a table of this model no longer takes -> the rule that replaced them: such a key is still
     #: an unknown key (:func:`validate_table`), its one line saying the rule.
     retired_keys: ClassVar[dict[str, str]] = {}
+    #: The gains ``blf-mujoco tune`` may search, with their ranges (:class:`Tunable`); none by default.
+    TUNABLE: ClassVar[dict[str, Tunable]] = {}
 
     @field_validator("*", mode="after")
     @classmethod
@@ -233,6 +236,25 @@ NonNegPerJoint = Annotated[NonNegativeFloat | list[NonNegativeFloat], PER_JOINT]
 #: A per-joint bound that may be left out (then supplied, e.g., by ``constraints.from_model``).
 OptPosPerJoint = Annotated[PositiveFloat | list[PositiveFloat] | None, PER_JOINT]
 OptPerJoint = Annotated[float | list[float] | None, PER_JOINT]
+
+
+@dataclass(frozen=True)
+class Tunable:
+    """A gain that ``blf-mujoco tune`` searches (blf_mujoco/tuning/, docs/tuning.md), declared by a
+    parameter model in its ``TUNABLE`` class variable: ``{field: Tunable(...)}``.
+
+    One number per gain is searched in [low, high] (log-uniform when ``log``): with ``relative``
+    it multiplies the base table's value (a per-joint list keeps its shape and its ratios, so the
+    same range means the same on every arm); otherwise it is the value itself, for every joint."""
+
+    low: float
+    high: float
+    log: bool = True
+    relative: bool = False
+
+    def __post_init__(self):
+        if not (0 < self.low < self.high if self.log else self.low < self.high):
+            raise ValueError(f"Tunable: need {'0 < ' if self.log else ''}low < high, got [{self.low}, {self.high}]")
 
 
 def broadcast_per_joint(model: StrictModel, n: int, prefix: str) -> StrictModel:

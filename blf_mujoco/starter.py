@@ -32,10 +32,29 @@ OMEGA_DT_JOINT = 0.05  # target omega dt per joint (the diagonal estimate)
 OMEGA_DT_MAX = 0.08  # the coupled loop's omega dt at most
 TIMESTEP = 0.001  # s
 OMEGA_REF = 1.0  # rad/s, the reference's frequency
+#: The largest share of tau_d the reference may need with the model (the rest is the controller's).
+TORQUE_SHARE = 0.7
 #: Most joints of an arm init writes a starter for: the gains come from dense n x n inertia
 #: matrices, their eigenvalues and 64 sampled poses (a chain of 100 hinges takes 1.3 s, of 400
 #: 7.2 s, growing faster than n^2); the arms it is meant for have 1 to 7.
 MAX_JOINTS = 100
+
+
+def reference_torque(m, q0: np.ndarray, amp: np.ndarray, omega: float, points: int = 200) -> np.ndarray:
+    """Per joint, max over one period of abs(tau) = abs(M(y_d) y_d'' + bias - passive) (N m) for
+    the starter's reference y_d = q0 + amp + amp sin(omega t - pi/2), from the model ``m``
+    (mj_inverse; the definition of ``blf-mujoco check``'s tau_ref)."""
+    d = mujoco.MjData(m)
+    n = q0.shape[0]
+    need = np.zeros(n)
+    for t in np.linspace(0.0, 2 * math.pi / omega, points, endpoint=False):
+        ph = omega * t - math.pi / 2
+        d.qpos[:n] = q0 + amp + amp * math.sin(ph)
+        d.qvel[:n] = amp * omega * math.cos(ph)
+        d.qacc[:n] = -amp * omega * omega * math.sin(ph)
+        mujoco.mj_inverse(m, d)
+        need = np.maximum(need, np.abs(d.qfrc_inverse[:n]))
+    return need
 
 
 def _fmt(x) -> str:
@@ -52,12 +71,14 @@ def relative_to(path: Path, folder: Path) -> str:
         return Path(path).resolve().as_posix()
 
 
-def starter(model_name: str, joints: list[str] | None = None, folder: str | Path | None = None) -> str:
+def starter(model_name: str, joints: list[str] | None = None, folder: str | Path | None = None,
+            gains: dict | None = None, tuned: str | None = None) -> str:
     """The TOML text of a starter scenario for a registered model (its default parameters), or for
     an arm file (MJCF ``.xml`` or URDF ``.urdf``: model ``file``, with ``joints`` the chain).
 
     ``folder``: where the scenario will be saved (default: the current directory, as for
-    ``blf-mujoco init ARM.xml > my.toml``); the arm file is written relative to it."""
+    ``blf-mujoco init ARM.xml > my.toml``); the arm file is written relative to it. ``gains``:
+    lambda1, lambda2, lambda3 and k3 found by :func:`tuned_starter` (``tuned``: how, a comment)."""
     from blf_mujoco import plugins
 
     file_params = None
@@ -153,6 +174,22 @@ def starter(model_name: str, joints: list[str] | None = None, folder: str | Path
     amp = np.minimum.reduce([0.25 * b1, np.maximum(room, 0.0) / 2.0, 0.4 * b2 / OMEGA_REF, np.full(n, 0.5)])
     sign = np.where(q0 > qc, -1.0, 1.0)
     amp = sign * amp
+    # The torque the reference needs with the model (M y_d'' + bias - passive): at most
+    # TORQUE_SHARE of tau_d, else the amplitude shrinks (a heavier link cannot follow the lighter
+    # one's reference under the same tau_d; check's hint names it).
+    share = 0.0
+    for _ in range(40):
+        share = float(np.max(reference_torque(m, q0, amp, OMEGA_REF) / tau_d))
+        if share <= TORQUE_SHARE:
+            break
+        amp = amp * 0.8
+    if share > TORQUE_SHARE:
+        raise ConfigValueError("MODEL", f"holding the home pose needs {share:.0%} of tau_d at some joint: no "
+                                        f"reference init can write stays under {TORQUE_SHARE:.0%} of it")
+    if not np.allclose(amp, sign * np.minimum.reduce([0.25 * b1, np.maximum(room, 0.0) / 2.0, 0.4 * b2 / OMEGA_REF,
+                                                       np.full(n, 0.5)])):
+        notes.append(f"the reference's amplitude is scaled down so that the torque it needs stays under "
+                     f"{TORQUE_SHARE:.0%} of tau_d (now {share:.0%} at most)")
     offset = q0 + amp
     # Gains: the BLF barriers, and k3 from the per-joint inertia (omega ~ k3 / (k2 M_ii)).
     k1 = np.minimum(0.2, 0.3 * b1)
@@ -220,13 +257,13 @@ def starter(model_name: str, joints: list[str] | None = None, folder: str | Path
         f"offset = {_fmt(offset)}   # rad",
         "",
         "[controller]",
+        *([f"# {line}" for line in tuned.splitlines()] if tuned else []),
         'kind = "blf"',
-        "lambda1 = 2.0",
-        "lambda2 = 5.0",
-        "lambda3 = 7.0",
+        *(_gain_lines(gains) if gains else ["lambda1 = 2.0", "lambda2 = 5.0", "lambda3 = 7.0"]),
         f"k1 = {_fmt(k1)}   # rad, barrier on e1",
         f"k2 = {_fmt(k2)}   # rad/s, barrier on e2",
-        f"k3 = {_fmt(k3)}   # N m, barrier on e3: from each joint's inertia (module docstring)",
+        (f"k3 = {_fmt(np.broadcast_to(np.asarray(gains['k3'], float), (n,)))}   # N m, barrier on e3: tuned" if gains else
+         f"k3 = {_fmt(k3)}   # N m, barrier on e3: from each joint's inertia (module docstring)"),
         "",
         "[controller.approximator]",
         'kind = "lwnn"',
@@ -237,3 +274,34 @@ def starter(model_name: str, joints: list[str] | None = None, folder: str | Path
         "",
     ]
     return "\n".join(lines)
+
+
+def _gain_lines(gains: dict) -> list[str]:
+    def value(v):
+        return _fmt(v) if isinstance(v, (list, tuple, np.ndarray)) else f"{float(v):.6g}"
+
+    return [f"lambda1 = {value(gains['lambda1'])}   # tuned", f"lambda2 = {value(gains['lambda2'])}   # tuned",
+            f"lambda3 = {value(gains['lambda3'])}   # tuned"]
+
+
+def tuned_starter(model_name: str, joints: list[str] | None, folder: str | Path | None, trials: int, out: Path,
+                  workers: int | None = None, progress: bool = False) -> tuple[str, dict]:
+    """``init --tune N``: the starter, then its BLF gains (lambda1-3, k3) tuned by ``blf-mujoco tune``
+    on the starter's own run (its arm, its reference, the model as the file gives it), ``trials``
+    sets of gains and the starter's own; the tuning study in ``out``. Returns the starter with the
+    tuned gains (the starter's own where none in range did better) and the tuning summary
+    (``passed``: whether a run with them keeps every constraint and barrier)."""
+    from blf_mujoco.scenario.load import _resolve_paths
+    from blf_mujoco.scenario.toml_io import parse_toml
+    from blf_mujoco.tuning import Tuner, one_line
+
+    where = Path(folder) if folder is not None else Path.cwd()
+    text = starter(model_name, joints, folder)
+    source = str(where / "init-starter.toml")
+    table = parse_toml(text, source)
+    _resolve_paths(table, where.resolve())
+    tuner = Tuner((table, source), "scenario", trials, seeds=1, name="init_tuned")
+    s = tuner.run(out, workers, progress=progress)
+    how = (f"gains tuned by `blf-mujoco init --tune {trials}`: {one_line(s)} (study: {out})")
+    gains = {k: s["table"][k] for k in ("lambda1", "lambda2", "lambda3", "k3")}
+    return starter(model_name, joints, folder, gains=gains, tuned=how), s

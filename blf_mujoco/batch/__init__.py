@@ -39,6 +39,7 @@ from blf_mujoco.batch.points import (
     MAX_POINTS,
     NO_METRICS,
     TEST_KILL_ENV,
+    TUNING_SEED_BASE,
     code_identity,
     fingerprint,
     read_json,
@@ -57,7 +58,7 @@ from blf_mujoco.batch.pool import (
 from blf_mujoco.batch.stream import Batch, Counts, Prepared, read_rows
 
 __all__ = [
-    "DASK_CONNECT_TIMEOUT_S", "MAX_POINTS", "NO_METRICS", "TEST_KILL_ENV", "Batch", "Counts", "Executor",
+    "DASK_CONNECT_TIMEOUT_S", "MAX_POINTS", "NO_METRICS", "TEST_KILL_ENV", "TUNING_SEED_BASE", "Batch", "Counts", "Executor",
     "Interrupted", "Prepared", "_death_reason", "_watch_parent", "check_size", "check_workers", "cleanup",
     "code_identity", "connect_dask", "describe", "fingerprint", "lock", "progress_bar", "read_json",
     "read_rows", "run_point", "scenario_key_error", "stale_reason",

@@ -24,6 +24,10 @@ MAX_POINTS = 100_000
 #: a run that did not finish (its worker died), or a controller that raised.
 NO_METRICS = ("invalid", "outside_domain", "failed")
 
+#: The first seed ``blf-mujoco tune`` runs (blf_mujoco/tuning/): a benchmark evaluates seeds 0 .. seeds - 1,
+#: at most this many, so tuned gains are never scored on the draws they were chosen on.
+TUNING_SEED_BASE = 1_000_000
+
 #: Test-only hook (tests/test_sweep_failures.py), not for use: when this environment variable is
 #: set, a point whose label holds ``key=value`` equal to it (say ``controller.k1=0.4``) kills the process
 #: running it with SIGKILL right after writing ``params.json``, as the OS does to a worker that

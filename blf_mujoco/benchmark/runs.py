@@ -99,6 +99,8 @@ def _compose(cfg: BenchmarkCfg, cell: Cell, seed: int, controller: str):
     scn = scn_mod.load(cell.arm_file, cell.overrides + [f"scenario.seed={seed}"])
     res0 = scn_mod.resolve(scn)
     tables = {**scn.cfg.compare, **cfg.compare}
+    for name, table in cfg.arm_compare.get(cell.arm, {}).items():  # over the suite's, key by key
+        tables[name] = presets.merge(tables.get(name, {}), table)
     table, _ = presets.controller_table(controller, scn, res0, tables, "benchmark.compare")
     d = scn.to_dict()
     d["controller"] = table

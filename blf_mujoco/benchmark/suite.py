@@ -10,6 +10,7 @@ from typing import Any, Literal
 from pydantic import Field
 
 from blf_mujoco import presets, shipped
+from blf_mujoco.batch.points import TUNING_SEED_BASE
 from blf_mujoco.errors import ConfigValueError, ScenarioError
 from blf_mujoco.schema import SafeName, StrictModel, validate_table
 
@@ -22,7 +23,7 @@ DEFAULT_LEVEL = {"position": 0.97, "speed": 0.97, "torque": 1.0, "infeasible": 1
 class ConditionCfg(StrictModel):
     description: str = ""
     set: list[str] = Field(default_factory=list)  # --set overrides of this condition
-    seeds: int | None = Field(default=None, ge=1)  # this condition's seeds (default: the suite's) if it is random
+    seeds: int | None = Field(default=None, ge=1, le=TUNING_SEED_BASE)  # this condition's seeds (default: the suite's) if it is random
     arm_set: dict[str, list[str]] = Field(default_factory=dict)  # this condition's overrides for one arm
     bind: Literal["position", "speed", "torque", "infeasible"] | None = None  # blf_mujoco/binding.py
     level: float | None = Field(default=None, gt=0, le=2)  # of the bound (default: DEFAULT_LEVEL)
@@ -34,11 +35,14 @@ class BenchmarkCfg(StrictModel):
     arms: list[str] = Field(min_length=1)
     controllers: list[str] = Field(min_length=1)
     conditions: dict[str, ConditionCfg] = Field(min_length=1)
-    seeds: int = Field(default=30, ge=1)
+    seeds: int = Field(default=30, ge=1, le=TUNING_SEED_BASE)  # 0 .. seeds - 1: never a tuning seed
     reference: str = "blf_lwnn"
     set: list[str] = Field(default_factory=list)
     arm_set: dict[str, list[str]] = Field(default_factory=dict)
     compare: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    #: ``[benchmark.arm_compare.<arm>.<name>]``: a controller table for one arm (over ``compare``), e.g.
+    #: the gains ``blf-mujoco tune`` found on that arm (docs/tuning.md)
+    arm_compare: dict[str, dict[str, dict[str, Any]]] = Field(default_factory=dict)
 
 
 class BenchmarkFile(StrictModel):
@@ -113,6 +117,15 @@ def load(path: str | Path) -> tuple[BenchmarkCfg, Path, dict[str, Path]]:
                                 "a controller name may contain only letters, digits, '_', '.', '-'")
         if "kind" not in cfg.compare[name] and name not in presets.preset_names():
             raise ScenarioError(source, f"benchmark.compare.{name}", "missing required key: kind (not a preset)")
+    for arm, tables in cfg.arm_compare.items():
+        if arm not in arms:
+            raise ScenarioError(source, f"benchmark.arm_compare.{arm}", "not one of benchmark.arms")
+        for name, table in tables.items():
+            where = f"benchmark.arm_compare.{arm}.{name}"
+            if not is_safe_name(name):
+                raise ScenarioError(source, where, "a controller name may contain only letters, digits, '_', '.', '-'")
+            if "kind" not in table and name not in presets.preset_names() and "kind" not in cfg.compare.get(name, {}):
+                raise ScenarioError(source, where, "missing required key: kind (not a preset)")
     if len(set(cfg.controllers)) != len(cfg.controllers):
         raise ScenarioError(source, "benchmark.controllers", "a controller appears twice")
     if cfg.reference not in cfg.controllers and "reference" in table.get("benchmark", {}):

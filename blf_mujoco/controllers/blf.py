@@ -39,7 +39,7 @@ implies; ``"tau_zero"`` gives tau(0) = 0, e3(0) = -tau_r(0), as the theorem assu
 from __future__ import annotations
 
 import time
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -49,7 +49,7 @@ from blf_mujoco.approximators import APPROXIMATORS, ApproximatorContext, Approxi
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import PositiveFloat, PosPerJoint, StrictModel
+from blf_mujoco.schema import PositiveFloat, PosPerJoint, StrictModel, Tunable
 
 
 class BLFController(Controller):
@@ -204,6 +204,12 @@ def breach_from_code(code: int, c: BLFController, value: float | None = None) ->
 
 class BLFParams(StrictModel):
     kind: Literal["blf"] = "blf"
+    #: blf-mujoco tune: the three rates and the torque barrier as multiples of the base table's; the
+    #: barriers k1, k2 come from the constraint box (docs/errata.md) and are not searched
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"lambda1": Tunable(0.25, 4.0, relative=True),
+                                             "lambda2": Tunable(0.25, 4.0, relative=True),
+                                             "lambda3": Tunable(0.25, 4.0, relative=True),
+                                             "k3": Tunable(0.25, 4.0, relative=True)}
     lambda1: PosPerJoint  # 1/s, (6)
     lambda2: PositiveFloat  # 1/s, (12)
     lambda3: PositiveFloat  # 1/s, (19)

@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 import mujoco
 import numpy as np
@@ -57,7 +57,7 @@ from pydantic import Field
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, PosPerJoint, StrictModel
+from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, PosPerJoint, StrictModel, Tunable
 
 #: A slack above this (rad/s^2) means the CBF conditions could not all hold at that step.
 _SLACK_TOL = 1e-6
@@ -332,6 +332,11 @@ class CBFQPParams(StrictModel):
     """``[controller]`` of kind ``cbf_qp`` (see the module docstring for the CBF conditions)."""
 
     kind: Literal["cbf_qp"] = "cbf_qp"  # subclasses (cbf_robust, cbf_lwnn) override it
+    #: blf-mujoco tune: the nominal law's gains as ctc's (for nominal = "ctc", the presets'; give
+    #: pd_gravity's, in N m per rad, with tune --range) and the class-K rates of the barriers
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(1.0, 2500.0), "kd": Tunable(0.5, 250.0),
+                                             "alpha1": Tunable(1.0, 100.0), "alpha2": Tunable(1.0, 100.0),
+                                             "alpha_v": Tunable(1.0, 200.0)}
     nominal: Literal["ctc", "pd_gravity"] = "ctc"  # the nominal law filtered by the QP
     kp: PosPerJoint  # 1/s^2 (ctc) or N m/rad (pd_gravity)
     kd: PosPerJoint  # 1/s (ctc) or N m s/rad (pd_gravity)

@@ -22,14 +22,14 @@ kp (1/s^2) and kd (1/s) are per joint. The commanded torque is not limited by th
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel
+from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel, Tunable
 
 
 class ComputedTorqueController(Controller):
@@ -68,12 +68,16 @@ class ComputedTorqueController(Controller):
 
 class CTCOracleParams(StrictModel):
     kind: Literal["ctc_oracle"] = "ctc_oracle"
+    #: blf-mujoco tune: kp = w^2 and kd = 2 zeta w for w from 1 to 50 rad/s, zeta from 0.25 to 2.5
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(1.0, 2500.0), "kd": Tunable(0.5, 250.0)}
     kp: PosPerJoint  # 1/s^2
     kd: NonNegPerJoint = 0.0  # 1/s
 
 
 class CTCParams(StrictModel):
     kind: Literal["ctc"] = "ctc"
+    #: blf-mujoco tune: kp = w^2 and kd = 2 zeta w for w from 1 to 50 rad/s, zeta from 0.25 to 2.5
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(1.0, 2500.0), "kd": Tunable(0.5, 250.0)}
     kp: PosPerJoint  # 1/s^2
     kd: NonNegPerJoint = 0.0  # 1/s
 

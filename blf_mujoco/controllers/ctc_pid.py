@@ -21,14 +21,14 @@ kp (1/s^2), kd (1/s), ki (1/s^3) per joint.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel
+from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel, Tunable
 
 
 class CTCPIDController(Controller):
@@ -102,6 +102,9 @@ class CTCPIDController(Controller):
 
 class CTCPIDParams(StrictModel):
     kind: Literal["ctc_pid"] = "ctc_pid"
+    #: blf-mujoco tune: the ctc ranges, and ki up to a triple pole at 50 rad/s (w^3 = 1.25e5 1/s^3)
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(1.0, 7500.0), "kd": Tunable(0.5, 250.0),
+                                             "ki": Tunable(0.1, 1.25e5)}
     kp: PosPerJoint  # 1/s^2
     kd: PosPerJoint  # 1/s
     ki: NonNegPerJoint = 0.0  # 1/s^3

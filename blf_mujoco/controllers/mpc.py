@@ -33,7 +33,7 @@ periods (in between, the last v_0 is applied through the current M_n and h_n).
 from __future__ import annotations
 
 import time
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -41,7 +41,7 @@ from pydantic import Field
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, PosPerJoint, StrictModel
+from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, PosPerJoint, StrictModel, Tunable
 
 #: A slack above this (rad, rad/s) means the predicted box could not be held at that step.
 _SLACK_TOL = 1e-6
@@ -221,6 +221,10 @@ class MPCController(Controller):
 
 class MPCParams(StrictModel):
     kind: Literal["mpc"] = "mpc"
+    #: blf-mujoco tune: the velocity and input weights as multiples of the base table's (w_q fixes
+    #: the scale)
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"w_qd": Tunable(0.01, 100.0, relative=True),
+                                             "w_v": Tunable(0.001, 1000.0, relative=True)}
     horizon: int = Field(default=5, ge=1, le=100)  # stages N
     stage: PositiveFloat = 0.08  # s, stage length T (a multiple of the control period)
     w_q: PosPerJoint = 1.0  # 1/rad^2, position tracking weight

@@ -12,13 +12,13 @@ there is no barrier.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel
+from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel, Tunable
 
 
 class PDController(Controller):
@@ -52,12 +52,18 @@ class PDController(Controller):
 
 class PDParams(StrictModel):
     kind: Literal["pd"] = "pd"
+    #: blf-mujoco tune: kp and kd as multiples of the base table's (whose gains carry the arm's inertia)
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(0.05, 50.0, relative=True),
+                                             "kd": Tunable(0.05, 50.0, relative=True)}
     kp: PosPerJoint  # N m/rad
     kd: NonNegPerJoint = 0.0  # N m s/rad
 
 
 class PDGravityParams(StrictModel):
     kind: Literal["pd_gravity"] = "pd_gravity"
+    #: blf-mujoco tune: kp and kd as multiples of the base table's (whose gains carry the arm's inertia)
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(0.05, 50.0, relative=True),
+                                             "kd": Tunable(0.05, 50.0, relative=True)}
     kp: PosPerJoint  # N m/rad
     kd: NonNegPerJoint = 0.0  # N m s/rad
 

@@ -25,7 +25,7 @@ Its fallback (``sim.on_breakdown = "continue"``) holds xi at ``breakdown_hold`` 
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -33,7 +33,7 @@ from pydantic import Field
 from blf_mujoco.controllers.base import Controller, ControllerContext, register_controller
 from blf_mujoco.errors import BarrierBreach, ConfigValueError
 from blf_mujoco.references import RefSample
-from blf_mujoco.schema import PosPerJoint, StrictModel
+from blf_mujoco.schema import PosPerJoint, StrictModel, Tunable
 
 
 class PPCController(Controller):
@@ -111,6 +111,10 @@ class PPCController(Controller):
 
 class PPCParams(StrictModel):
     kind: Literal["ppc"] = "ppc"
+    #: blf-mujoco tune: the two gains as multiples of the base table's, the funnels' decay rates
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"k1": Tunable(0.1, 10.0, relative=True),
+                                             "k2": Tunable(0.1, 10.0, relative=True),
+                                             "l1": Tunable(0.1, 10.0), "l2": Tunable(0.1, 10.0)}
     rho1_0: PosPerJoint  # rad, funnel of e1 at t = 0 (must contain e1(0))
     rho1_inf: PosPerJoint  # rad, its limit (<= rho1_0)
     l1: PosPerJoint = 1.0  # 1/s, its decay rate
