@@ -45,18 +45,27 @@ class Executor:
     (pending points cancelled, the workers ended, exit 130); the local workers also end by
     themselves when the batch process dies, even by SIGKILL."""
 
-    def __init__(self, kind: str, workers: int | None = None, address: str | None = None, allow_more: bool = False):
+    def __init__(self, kind: str, workers: int | None = None, address: str | None = None, allow_more: bool = False,
+                 keep_pool: bool = False):
         if kind not in ("local", "dask"):
             raise ScenarioError("--executor", kind, "must be 'local' or 'dask'")
         self.kind = kind
         self.workers = check_workers(workers, allow_more) or (os.cpu_count() or 1)
         self.client = connect_dask(address) if kind == "dask" else None
         self.pools: list[ProcessPoolExecutor] = []
+        #: keep the local pool from one :meth:`run` to the next (ended by :meth:`close`): for many short
+        #: batches (tune's rounds), whose workers would otherwise start, import and compile each time
+        self.keep_pool = keep_pool
+        self._kept: ProcessPoolExecutor | None = None
 
     def close(self) -> None:
         if self.client is not None:
             self.client.close()
             self.client = None
+        if self._kept is not None:
+            kept, self._kept = self._kept, None
+            if kept in self.pools:
+                self._end_pool(kept, kill=False)
 
     def run(self, todo: Iterator, batch: Batch, order: _InOrder) -> None:
         handled = threading.current_thread() is threading.main_thread()
@@ -99,7 +108,7 @@ class Executor:
     def _run_local(self, todo: Iterator, batch: Batch, order: _InOrder) -> None:
         workers = self.workers
         todo = iter(todo)
-        ex = None
+        ex = self._kept
         pending: dict = {}
         try:
             exhausted = False
@@ -124,11 +133,14 @@ class Executor:
                 suspects += list(pending.values())
                 pending.clear()
                 self._end_pool(ex, kill=True)
-                ex = None
+                ex = self._kept = None
                 self._isolate(suspects, batch, order)
-            if ex is not None:
+            if ex is not None and self.keep_pool:
+                self._kept = ex
+            elif ex is not None:
                 self._end_pool(ex, kill=False)
         except BaseException:  # Ctrl-C, SIGTERM, a full disk, or a bug: end every worker now
+            self._kept = None
             for p in list(self.pools):
                 self._end_pool(p, kill=True)
             for item in pending.values():  # what the ended workers were writing

@@ -164,7 +164,7 @@ class Tuner:
         batch.check_workers(workers, yes)
         spec = self.spec()
         t0 = time.perf_counter()
-        ex = batch.Executor("local", workers, allow_more=yes)
+        ex = batch.Executor("local", workers, allow_more=yes, keep_pool=True)  # one pool for every round
         fh = None
         try:
             outputs.claim_folder(out, "tune", self.name, self.source)
