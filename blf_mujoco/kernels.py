@@ -477,6 +477,17 @@ def plant_f_accel(m, d, qfrc_passive, qfrc_bias, tau_applied, lo, hi, rhs2, sol2
 
 
 @njit(cache=True, inline="always")
+def plant_solve_row(m, d, src, row, rhs, out):
+    """out = M^-1 src[row] with the plant's true M, factorised at the state of the last mj_step1
+    (ground truth, scoring only): ``minv_e3_true`` = M^-1 e3, what e3 adds to the true q''
+    (q'' = f + M^-1 (tau_r + e3), eq. 1 with the torque of (19)). ``rhs``: (n,) scratch; ``src``
+    is read by element (no row view)."""
+    for i in range(out.shape[0]):
+        rhs[i] = src[row, i]
+    mj_solveM(m, d, out.ctypes.data, rhs.ctypes.data, 1)
+
+
+@njit(cache=True, inline="always")
 def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance, r):
     """ctrl = clip(tau, lo, hi), qfrc_applied = row r of the disturbance block; mj_step2;
     substeps - 1 plain steps; mj_step1 for the next period."""

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from blf_mujoco import kernels
-from blf_mujoco.metrics import needs_qdd, period_window
+from blf_mujoco.metrics import needs_minv_e3_true, needs_qdd, period_window
 from blf_mujoco.phases import BREAKDOWN, CALLBACK_ERROR, DIVERGED, NOT_CALLED, REJECTED, Callback, observe, run
 from blf_mujoco.views import (
     LOOP_SIGNALS,
@@ -226,7 +226,7 @@ class Loop:
                            ctrl=d.ctrl, actuator_force=d.actuator_force,
                            qfrc_bias=d.qfrc_bias, qfrc_passive=d.qfrc_passive, qfrc_applied=d.qfrc_applied,
                            lo=plant.tau_lo, hi=plant.tau_hi, rhs=np.zeros((2, n)), sol=np.zeros((2, n)),
-                           substeps=res.cfg.sim.control_decimation, score_qdd=False)
+                           substeps=res.cfg.sim.control_decimation, score_qdd=False, e3_row=-1)
         self._keep = (plant.model, d)  # the addresses stay valid while these live
         z = lambda: np.zeros((BLOCK, n))  # noqa: E731
         setup.delay_ring.fill(0.0)
@@ -302,9 +302,11 @@ class Loop:
     def _start_recording(self) -> None:
         self.recorder = self._make_recorder(self.control.names)
         self.buf = np.zeros((BLOCK, self.recorder.width))
-        # Scoring work only for what is recorded: q'' where a metric needs it (the recorder drops
-        # the column by the same rule).
-        self.P = self.P._replace(score_qdd=needs_qdd(self.recorder.layout.names))
+        # Scoring work only for what is recorded: q'' and M^-1 e3 with the true M where a metric
+        # needs them (the recorder drops the columns by the same rule).
+        names = self.recorder.layout.names
+        e3_row = self.control.names.index("e3") if needs_minv_e3_true(names) else -1  # a row of control.C
+        self.P = self.P._replace(score_qdd=needs_qdd(names), e3_row=e3_row)
 
     def _next_block(self) -> None:
         owned = self.recorder.takes_rows  # every row kept: hand the block over, write into a new one

@@ -57,9 +57,10 @@ MAX_PERIODS = 10_000
 class Acc(NamedTuple):
     """The running sums of :class:`Accumulator` (arrays updated in place by :func:`_accumulate`)."""
 
-    rms_sq: np.ndarray  # (7, n): e1, e1 settled, f - f_hat settled, + M^-1 e3 settled, f settled,
-    #                     f_u - f_hat settled, f_u settled
-    rms_cnt: np.ndarray  # (7, n) int64, entries that were not NaN
+    rms_sq: np.ndarray  # (9, n): e1, e1 settled, f - f_hat settled, + M_n^-1 e3 settled, f settled,
+    #                     f_u - f_hat settled, f_u settled, f - f_hat + M^-1 e3 (true M) settled,
+    #                     f_u - f_hat + M_n^-1 e3 settled
+    rms_cnt: np.ndarray  # (9, n) int64, entries that were not NaN
     maxabs: np.ndarray  # (7, n): e1, e1 settled, e2, e3, q, qd, tau_cmd (-inf: none yet)
     viol: np.ndarray  # (c, n) int64, per constraint
     near: np.ndarray  # (c, n) int64
@@ -98,6 +99,7 @@ class Columns(NamedTuple):
     n_fields: int
     qdd: int
     minv_tau: int
+    minv_e3_true: int
 
 
 @njit(cache=True)
@@ -118,6 +120,14 @@ def needs_qdd(signals) -> bool:
     are ``signals``: f_u = q'' - M_n^-1 tau_a against f_hat (docs/composite.md) needs ``minv_tau``
     and ``f_hat``. Elsewhere the loop does not compute q'' and the column is not recorded."""
     return {"minv_tau", "f_hat"} <= set(signals)
+
+
+def needs_minv_e3_true(signals) -> bool:
+    """Whether M^-1 e3 with the plant's true M (the ``minv_e3_true`` column) scores anything for a
+    run whose record columns are ``signals``: the effective estimate f_hat - M^-1 e3 of a controller
+    that records e3, its own M_n^-1 e3 (``minv_e3``) and f_hat (the BLF law). Elsewhere the loop does
+    not compute it and the column is not recorded."""
+    return {"e3", "minv_e3", "f_hat"} <= set(signals)
 
 
 @njit(cache=True)
@@ -148,7 +158,7 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
     win_sq, win_cnt, win_seen = acc.win_sq, acc.win_cnt, acc.win_seen
     ct, cq, cqd, cyd, ctau, cf = c.t, c.q, c.qd, c.yd, c.tau_cmd, c.f
     ce2, ce3, cfh, cme3, cna, cnf = c.e2, c.e3, c.f_hat, c.minv_e3, c.n_active, c.n_fields
-    cqdd, cmt = c.qdd, c.minv_tau
+    cqdd, cmt, cme3t = c.qdd, c.minv_tau, c.minv_e3_true
     fu_on = cfh >= 0 and cqdd >= 0 and cmt >= 0  # f_u = q'' - M_n^-1 tau_a (docs/composite.md)
     n_con = con_off.shape[0]
     windows = win_seen.shape[0]
@@ -216,11 +226,15 @@ def _accumulate(rows, c, con_off, con_bound, con_center, con_strict, tau_bound, 
                 _acc_rms(rms_sq, rms_cnt, 2, i, ft)
                 if cme3 >= 0:
                     _acc_rms(rms_sq, rms_cnt, 3, i, ft + row[cme3 + i])
+                if cme3t >= 0:  # e3's share of the true q'' is M^-1 e3 with the plant's M
+                    _acc_rms(rms_sq, rms_cnt, 7, i, ft + row[cme3t + i])
                 _acc_rms(rms_sq, rms_cnt, 4, i, f)
                 if fu_on:
                     fu = row[cqdd + i] - row[cmt + i]
                     _acc_rms(rms_sq, rms_cnt, 5, i, fu - row[cfh + i])
                     _acc_rms(rms_sq, rms_cnt, 6, i, fu)
+                    if cme3 >= 0:  # f_u carries (M^-1 - M_n^-1) tau_a: against it, e3 acts as M_n^-1 e3
+                        _acc_rms(rms_sq, rms_cnt, 8, i, fu - row[cfh + i] + row[cme3 + i])
                 delta = f - f_mean[i]
                 f_mean[i] += delta / cnt
                 f_m2[i] += delta * (f - f_mean[i])
@@ -294,7 +308,8 @@ class Accumulator:
         self.cols = Columns(t=0, q=off("q"), qd=off("qd"), yd=off("yd"), tau_cmd=off("tau_cmd"), f=off("f"),
                             e2=off("e2"), e3=off("e3"), f_hat=off("f_hat"), minv_e3=off("minv_e3"),
                             n_active=layout.slices["n_active"], n_fields=layout.slices["n_fields"],
-                            qdd=off("qdd"), minv_tau=off("minv_tau"))
+                            qdd=off("qdd"), minv_tau=off("minv_tau"),
+                            minv_e3_true=off("minv_e3_true") if needs_minv_e3_true(layout.names) else -1)
         nc = len(self.constraints)
         self.con_off = np.array([off(sig) for _, _, sig in self.constraints], dtype=np.int64)
         self.con_bound = np.array([np.broadcast_to(c.bound, (n,)) for _, c, _ in self.constraints]).reshape(nc, n)
@@ -304,7 +319,7 @@ class Accumulator:
         self.tau_bound = np.broadcast_to(np.asarray(self.tau_c.bound, float), (n,)).copy()
         zi = lambda *shape: np.zeros(shape, dtype=np.int64)  # noqa: E731
         windows = MAX_PERIODS if period is not None else 1
-        self.acc = Acc(rms_sq=np.zeros((7, n)), rms_cnt=zi(7, n), maxabs=np.full((7, n), -np.inf),
+        self.acc = Acc(rms_sq=np.zeros((9, n)), rms_cnt=zi(9, n), maxabs=np.full((7, n), -np.inf),
                        viol=zi(nc, n), near=zi(nc, n), margin=np.full((nc, n), np.inf), margin_rows=zi(nc),
                        excess=np.zeros((nc, n)), first=np.full((nc, n), -1.0),
                        yd_lo=np.full(n, np.inf), yd_hi=np.full(n, -np.inf),
@@ -393,11 +408,16 @@ class Accumulator:
             if "minv_e3" in self.signals:
                 # e2' contains f - f_hat + M^-1 e3: e3 also carries part of f (docs/errata.md#o2).
                 m["rms_f_tilde_eff_settled"] = _lst(rms[3])
+                if needs_minv_e3_true(self.signals):
+                    # the same with M^-1 e3 of the plant's true M (minv_e3_true): right under model error
+                    m["rms_f_tilde_eff_true_m_settled"] = _lst(rms[7])
             m["rms_f_settled"] = _lst(rms[4])
             if needs_qdd(self.signals):
                 # f_u = q'' - M_n^-1 tau_a: what the nominal model leaves to f_hat (docs/composite.md)
                 m["rms_f_u_tilde_settled"] = _lst(rms[5])
                 m["rms_f_u_settled"] = _lst(rms[6])
+                if "minv_e3" in self.signals:
+                    m["rms_f_u_tilde_eff_settled"] = _lst(rms[8])
         if self.period is not None:
             # Per period of the reference: does learning make the second period better than the first?
             ws = np.flatnonzero(a.win_seen)

@@ -16,7 +16,8 @@ Per control period k (t = k dt), in this order, in :func:`run`:
 4. **score**: the true state and the ground truth f = M^-1 (qfrc_passive - qfrc_bias) of the plant
    at this state, and, where a metric needs it (``PlantView.score_qdd``: f_u of a controller with
    f_hat and minv_tau), q'' = f + M^-1 tau_a without the disturbance (tau_a: tau_applied clamped
-   to ctrlrange); scoring only: never seen by a controller.
+   to ctrlrange), and M^-1 e3 with the true M (``PlantView.e3_row``: the ``minv_e3_true`` column of
+   a controller with e3, minv_e3 and f_hat); scoring only: never seen by a controller.
 5. **step**: the disturbance force into qfrc_applied, ``mj_step2``, ``control_decimation - 1``
    plain steps, ``mj_step1`` at the new state. What MuJoCo actually applied (``actuator_force``)
    is the ``tau`` column.
@@ -49,6 +50,7 @@ from numba import njit, types
 
 from blf_mujoco import kernels
 from blf_mujoco.views import DIST as _DIST
+from blf_mujoco.views import MINV_E3_TRUE as _MINV_E3_TRUE
 from blf_mujoco.views import QD as _QD
 from blf_mujoco.views import QDD as _QDD
 from blf_mujoco.views import QDM as _QDM
@@ -175,12 +177,12 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     qpos, qvel, qacc, ctrl, applied_force = P.qpos, P.qvel, P.qacc, P.ctrl, P.actuator_force
     pm, pd, passive, bias, rhs, sol, lo, hi = P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, P.sol, P.lo, P.hi
     substeps, rhs1 = P.substeps, P.rhs[0]
-    qfrc_applied, score_qdd = P.qfrc_applied, P.score_qdd
+    qfrc_applied, score_qdd, e3_row = P.qfrc_applied, P.score_qdd, P.e3_row
     dist, ring = I.dist, I.ring
     yd_b, yd_dot_b, yd_ddot_b, noise_q, noise_qd, quant_q, quant_qd = (I.yd, I.yd_dot, I.yd_ddot, I.noise_q,
                                                                       I.noise_qd, I.quant_q, I.quant_qd)
     qm, qdm, tau, tau_applied, tau_mj, f = L[_QM], L[_QDM], L[_TAU_CMD], L[_TAU_APPLIED], L[_TAU], L[_F]
-    qdd = L[_QDD]
+    qdd, minv_e3_true = L[_QDD], L[_MINV_E3_TRUE]
     yd, yd_dot, yd_ddot = L[_YD], L[_YD_DOT], L[_YD_DDOT]
     # The BLF law (controllers/blf.py; eqs. 6-19) and its NN (approximators/lwnn.py; eqs. 21-30).
     lambda1, k1_, k2_, k3_, lambda2 = law.lambda1, law.k1, law.k2, law.k3, law.lambda2
@@ -269,6 +271,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 tau_applied[i] = math.nan
                 tau_mj[i] = math.nan
                 qdd[i] = math.nan
+                minv_e3_true[i] = math.nan  # as minv_e3: no e3 acted at this step
             kernels.plant_true_f(pm, pd, passive, bias, rhs1, f)
             _record(r, t, buf, L, C, counts)
             return k + 1, code
@@ -278,6 +281,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
             kernels.plant_f_accel(pm, pd, passive, bias, tau_applied, lo, hi, rhs, sol, f, qdd)
         else:
             kernels.plant_true_f(pm, pd, passive, bias, rhs1, f)
+        if e3_row >= 0:  # M^-1 e3 with the true M, where a metric scores it (metrics.needs_minv_e3_true)
+            kernels.plant_solve_row(pm, pd, C, e3_row, rhs1, minv_e3_true)
         # 5. step
         kernels.plant_step(pm, pd, ctrl, tau_applied, lo, hi, substeps, qfrc_applied, dist, r)
         rejected = False

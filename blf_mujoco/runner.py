@@ -142,7 +142,8 @@ def recorder_factory(setup: Setup, sink, drop_disturbance: bool):
         layout = Layout(res.n, names)
         acc = metrics.Accumulator(res.n, setup.constraints, res.cfg.metrics.settle_time,
                                   setup.reference.period(), layout)
-        drop = (("disturbance",) if drop_disturbance else ()) + (() if metrics.needs_qdd(layout.names) else ("qdd",))
+        drop = ((("disturbance",) if drop_disturbance else ()) + (() if metrics.needs_qdd(layout.names) else ("qdd",))
+                + (() if metrics.needs_minv_e3_true(layout.names) else ("minv_e3_true",)))
         return Recorder(layout, acc, sink, res.cfg.output.record_every, drop)
 
     return make

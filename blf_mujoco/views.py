@@ -21,9 +21,9 @@ import numpy as np
 
 #: Rows of the loop's signal table (each a length-n array), in this order; recorded columns.
 LOOP_SIGNALS = ("q", "qd", "yd", "yd_dot", "yd_ddot", "tau_cmd", "f", "q_meas", "qd_meas",
-                "tau_applied", "tau", "disturbance", "qdd")
+                "tau_applied", "tau", "disturbance", "qdd", "minv_e3_true")
 (Q, QD, YD, YD_DOT, YD_DDOT, TAU_CMD, F, QM, QDM, TAU_APPLIED, TAU, DIST,
- QDD) = range(len(LOOP_SIGNALS))
+ QDD, MINV_E3_TRUE) = range(len(LOOP_SIGNALS))
 
 
 def signal_table(n: int) -> np.ndarray:
@@ -57,6 +57,9 @@ class PlantView(NamedTuple):
     sol: np.ndarray  # (2, n) rad/s^2, scratch: their solutions
     substeps: int  # physics steps per control period
     score_qdd: bool  # compute q'' (the ``qdd`` column): only where it is recorded (metrics.needs_qdd)
+    #: the row of the controller's signals that holds e3 (N m), whose M^-1 e3 with the plant's true M
+    #: is the ``minv_e3_true`` column (rad/s^2; scoring only); -1: not scored (metrics.needs_minv_e3_true)
+    e3_row: int
 
 
 class Inputs(NamedTuple):
