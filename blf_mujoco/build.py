@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from blf_mujoco import arms, controllers, injection, kernels, plugins
+from blf_mujoco import arms, controllers, injection, kernels, learning, plugins
 from blf_mujoco.constraints import BoxConstraint
 from blf_mujoco.controllers import Controller, ControllerContext
 from blf_mujoco.errors import BarrierBreach, ConfigValueError, OutsideDomain
@@ -244,8 +244,10 @@ def build(res: Resolved) -> Setup:
         BoxConstraint("tau_cmd", res.tau_d),
     ] + [BoxConstraint(name, width, strict=True) for name, width in controller.barriers.items()]
     payload = injection.PayloadEvents(cfg.plant.payload, drawn["payload_mass"], dt, K)
-    return Setup(res, plant, nominal, reference, controller, rng, constraints,
-                 q0=np.array(q0, float), qd0=np.array(qd0, float), streams=saved,
-                 quantum_q=quantum_q, quantum_qd=quantum_qd,
-                 delay_ring=np.zeros((sensor.actuation_delay + 1, n)), payload=payload,
-                 plant_params=drawn, oracle=oracle)
+    setup = Setup(res, plant, nominal, reference, controller, rng, constraints,
+                  q0=np.array(q0, float), qd0=np.array(qd0, float), streams=saved,
+                  quantum_q=quantum_q, quantum_qd=quantum_qd,
+                  delay_ring=np.zeros((sensor.actuation_delay + 1, n)), payload=payload,
+                  plant_params=drawn, oracle=oracle)
+    learning.check(setup)  # [metrics.learning]: refused here, before the run, if it cannot be scored
+    return setup

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from blf_mujoco import kernels
+from blf_mujoco import kernels, learning
 from blf_mujoco.metrics import needs_minv_e3_true, needs_qdd, period_window
 from blf_mujoco.phases import BREAKDOWN, CALLBACK_ERROR, DIVERGED, NOT_CALLED, REJECTED, Callback, observe, run
 from blf_mujoco.views import (
@@ -260,11 +260,17 @@ class Loop:
         params = approximator.parameters() if approximator is not None else None
         self.param_change: list[float] | None = None
         self._params = None
-        if params is None or not period:
+        #: [metrics.learning] (blf_mujoco/learning.py), scored at the same windows; None: off
+        self.learning = learning.scorer_for(self.setup, approximator)
+        self._windows = False  # whether the loop stops at the windows' ends
+        self._fed = 0  # the first step not yet given to the learning scorer's excitation sums
+        if (params is None and self.learning is None) or not period:
             return
-        self._params, self._prev = params, params.copy()
+        if params is not None:
+            self._params, self._prev = params, params.copy()
+            self.param_change = []
+        self._windows = True
         self._period = float(period)
-        self.param_change = []
         self._window, self._window_start = 0, 0
         self._next_boundary = self._boundary(0)
 
@@ -280,14 +286,24 @@ class Loop:
             kb += 1
         return kb
 
+    def _feed(self, k: int) -> None:
+        """Rows of the steps before k in the current block to the learning scorer's excitation sums."""
+        if self.learning is not None and k > self._fed:
+            self.learning.rows(self.buf[self._fed - self.b0: k - self.b0])
+            self._fed = k
+
     def _close_window(self) -> None:
         p = self._params
-        if p.flags.c_contiguous and p.dtype == np.float64:
-            change, norm = kernels.param_change(p, self._prev)  # and _prev = the parameters now
-        else:  # parameters held as a strided view or another dtype: numpy's norm
-            change, norm = float(np.linalg.norm(p - self._prev)), float(np.linalg.norm(p))
-            self._prev[:] = p
-        self.param_change.append(change / norm if norm > 0 else (0.0 if change == 0 else math.inf))
+        if p is not None:
+            if p.flags.c_contiguous and p.dtype == np.float64:
+                change, norm = kernels.param_change(p, self._prev)  # and _prev = the parameters now
+            else:  # parameters held as a strided view or another dtype: numpy's norm
+                change, norm = float(np.linalg.norm(p - self._prev)), float(np.linalg.norm(p))
+                self._prev[:] = p
+            self.param_change.append(change / norm if norm > 0 else (0.0 if change == 0 else math.inf))
+        if self.learning is not None:
+            self._feed(self.k)
+            self.learning.close(self.k - self._window_start)
         self._window += 1
         self._window_start = self.k
         self._next_boundary = self._boundary(self._window)
@@ -307,8 +323,11 @@ class Loop:
         names = self.recorder.layout.names
         e3_row = self.control.names.index("e3") if needs_minv_e3_true(names) else -1  # a row of control.C
         self.P = self.P._replace(score_qdd=needs_qdd(names), e3_row=e3_row)
+        if self.learning is not None:
+            self.learning.bind(self.recorder.layout)
 
     def _next_block(self) -> None:
+        self._feed(self.b0 + BLOCK)
         owned = self.recorder.takes_rows  # every row kept: hand the block over, write into a new one
         self.recorder.consume(self.buf[: BLOCK], self.b0, last=False, owned=owned)
         if owned:
@@ -364,14 +383,14 @@ class Loop:
                 self._next_block()
             self._apply_events()
             stop = min(k_end, self.b0 + BLOCK)
-            if self._params is not None:
+            if self._windows:
                 stop = min(stop, self._next_boundary)
             if self._next_event < len(self._events):
                 stop = min(stop, max(self._events[self._next_event], self.k + 1))
             k, code = run(self.k, stop, self.b0, self.dt, self.P, self.I, self.L, c.C, self.buf, c.counts,
                           mode, law, nom, nn, callback, self.clock, self.nn_ns, self.bd)
             self.k = k
-            if self._params is not None and k >= self._next_boundary:
+            if self._windows and k >= self._next_boundary:
                 self._close_window()
             if code == CALLBACK_ERROR and c.error is not None:  # Ctrl-C, or an agent's phase raised
                 err, c.error = c.error, None
@@ -383,9 +402,9 @@ class Loop:
         """Hand the last, partial block to the recorder (call once, when the run ends)."""
         if self.recorder is None:
             self._start_recording()
-        self.recorder.consume(self.buf[: self.k - self.b0], self.b0, last=True)
-        if self._params is not None and self.k > self._window_start:  # the last (maybe partial) period
+        if self._windows and self.k > self._window_start:  # the last (maybe partial) period
             self._close_window()
+        self.recorder.consume(self.buf[: self.k - self.b0], self.b0, last=True)
 
     def snapshot(self) -> "Loop":
         """A finished copy of this loop (its recorder copied), to score a run that goes on."""
@@ -395,6 +414,8 @@ class Loop:
         snap.recorder = copy.deepcopy(self.recorder)
         if self._params is not None:
             snap._prev, snap.param_change = self._prev.copy(), list(self.param_change)
+        if self.learning is not None:
+            snap.learning = self.learning.copy()
         snap.finish()
         return snap
 

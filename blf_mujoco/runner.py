@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blf_mujoco import loop, metrics
+from blf_mujoco import learning, loop, metrics
 from blf_mujoco.build import Setup, build
 from blf_mujoco.outputs import RunFolder, atomic_path, write_atomic, write_json
 from blf_mujoco.recording import DiskSink, Layout, Observer, Recorder
@@ -215,6 +215,10 @@ def finish(setup: Setup, lp: loop.Loop, wall: float, controller) -> RunResult:
     if lp.param_change is not None and "rms_e1_by_period" in m:
         m["param_change_by_period"] = list(lp.param_change)
     approx = getattr(controller, "approximator", None)
+    if lp.learning is not None:  # [metrics.learning] (blf_mujoco/learning.py)
+        m.update(lp.learning.result())
+    elif res.cfg.metrics.learning is not None:
+        m.update(learning.no_approximator())
     if approx is not None and approx.n_neurons > 0 and wall > 0:
         m["nn_time_share"] = lp.nn_time_s / wall  # share of the closed loop's wall time in the NN
     series = rec.sink.finish({"joint_names": np.array(res.joint_names)})

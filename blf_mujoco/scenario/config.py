@@ -101,9 +101,21 @@ class NominalCfg(StrictModel):
 SETTLE_FRACTION = 0.5
 
 
+class LearningCfg(StrictModel):
+    """``[metrics.learning]``: learning measured off the trajectory at the end of each reference
+    period (blf_mujoco/learning.py; docs/outputs.md). Opt-in: absent, nothing is computed."""
+
+    #: size of the held-out set over D: for n <= 2 joints a full grid of m per input, m the largest
+    #: with m^(2n) <= points (at least 2); else this many scrambled Halton points
+    points: int = Field(default=512, ge=16, le=65_536)
+    #: the Halton set's own seed (n > 2), never the run's generator
+    seed: int = Field(default=0, ge=0, le=2**63 - 1)
+
+
 class MetricsCfg(StrictModel):
     #: s, start of the "settled" window of the metrics; at least sim.t_end: SETTLE_FRACTION x t_end
     settle_time: NonNegativeFloat = 2.0
+    learning: LearningCfg | None = None  # [metrics.learning]: off unless given
 
 
 class OutputCfg(StrictModel):
