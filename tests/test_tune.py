@@ -209,3 +209,13 @@ def test_init_tune_on_the_heavier_arm_writes_gains_that_keep_every_constraint(tm
     m = r.metrics
     assert r.status == "ok" and m["steps"] == m["steps_planned"]
     assert all(sum(v) == 0 for v in m["violations"].values()), m["violations"]
+
+
+def test_docs_tuning_lists_every_declared_space():
+    from blf_mujoco.tuning.space import Gain
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "tuning.md").read_text()
+    for kind in controllers.controller_kinds():
+        p = controllers.get_controller(kind).params
+        row = f"| `{kind}` | " + "; ".join(Gain(n, t).describe() for n, t in p.TUNABLE.items()) + " |"
+        assert row in page, row
