@@ -487,3 +487,35 @@ def plant_step(m, d, ctrl, tau, lo, hi, substeps, qfrc_applied, disturbance, r):
     for _ in range(substeps - 1):
         mj_step(m, d)
     mj_step1(m, d)
+
+
+# ------------------------------------------------------------------------------------ leakage
+@njit(cache=True, inline="always")
+def leak_factor(xi, kind, dt_eta_sigma):
+    """exp(-r), the exact flow of the leakage of approximators/leakage.py over one period:
+    r = dt eta sigma (``kind`` 1, sigma-modification (L1)) or dt eta sigma ||xi|| (``kind`` 2,
+    e-modification (L2)); 1 for ``kind`` 0."""
+    if kind == 0:
+        return 1.0
+    r = dt_eta_sigma
+    if kind == 2:
+        acc = 0.0
+        for c in range(xi.shape[0]):
+            acc += xi[c] * xi[c]
+        r *= math.sqrt(acc)
+    return math.exp(-r)
+
+
+@njit(cache=True, inline="always")
+def lwnn_leak(theta, nf, xi, kind, dt_eta_sigma):
+    """theta_k <- exp(-r) theta_k for every allocated field (``nf[0]`` of them), before the
+    gradient step of (29): the leakage (L1)/(L2) of approximators/leakage.py."""
+    if kind == 0:
+        return
+    g = leak_factor(xi, kind, dt_eta_sigma)
+    if g == 1.0:
+        return
+    for k in range(nf[0]):
+        for r_ in range(theta.shape[1]):
+            for c in range(theta.shape[2]):
+                theta[k, r_, c] *= g

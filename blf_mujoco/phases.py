@@ -194,6 +194,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     n_offset, n_scale, n_centers, n_mu2, n_theta = nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta
     n_mu2_new, n_allocate, n_w_gen, n_xn, n_active = nn.mu2_new, nn.allocate, nn.w_gen, nn.xn, nn.active
     n_wbar, n_phi, n_dt_eta, n_c_theta = nn.wbar, nn.phi, nn.dt_eta, nn.c_theta
+    n_leak_kind, n_dt_eta_sigma = nn.leak_kind, nn.dt_eta_sigma
     cv = nn.composite
     comp_on, psi_f, last, live, cstate = cv.on, cv.psi_f, cv.last, cv.live, cv.state
     qd_prev, a_f, b_f, eps = cv.qd_prev, cv.a_f, cv.b_f, cv.eps
@@ -236,6 +237,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                 t2 = kernels.monotonic_ns(clock) if timed else 0
                 if nn_on:
                     kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)
+                    if n_leak_kind != 0:  # sigma- or e-modification, as the LWNN's update
+                        kernels.lwnn_leak(n_theta, nf, xi_update, n_leak_kind, n_dt_eta_sigma)
                     if comp_on:  # composite learning, as BLFController.compute and the LWNN's update
                         kernels.lwnn_update_composite(n_theta, n_active, na, n_wbar, n_phi, xi_update,
                                                       n_dt_eta, n_c_theta, psi_f, last, live, cstate, qdm,

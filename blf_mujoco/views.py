@@ -168,6 +168,8 @@ class NNView(NamedTuple):
     phi: np.ndarray
     dt_eta: float
     c_theta: float
+    leak_kind: int  # leakage of the update (approximators/leakage.py): 0 none, 1 sigma-, 2 e-modification
+    dt_eta_sigma: float  # dt eta sigma of (L1)-(L2)
 
 
 def no_nn(n: int) -> NNView:
@@ -177,7 +179,8 @@ def no_nn(n: int) -> NNView:
     return NNView(kind=0, composite=off, offset=np.zeros(d), scale=np.ones(d), centers=np.zeros((1, d)), mu2=np.ones(1),
                   theta=np.zeros((1, d + 1, n)), nf=np.zeros(1, dtype=np.int64), mu2_new=1.0,
                   allocate=False, w_gen=0.0, xn=np.zeros(d), active=np.zeros(1, dtype=np.int64),
-                  wbar=np.zeros(1), phi=np.zeros((1, d + 1)), dt_eta=0.0, c_theta=1.0)
+                  wbar=np.zeros(1), phi=np.zeros((1, d + 1)), dt_eta=0.0, c_theta=1.0, leak_kind=0,
+                  dt_eta_sigma=0.0)
 
 
 def placeholder_law() -> tuple[BLFLaw, NominalView, NNView]:

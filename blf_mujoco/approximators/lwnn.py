@@ -17,8 +17,14 @@ would leave it: an entry at the bound with an outward push stays at the bound.
 Where no w_k is non-zero (X outside every field) wbar is 0/0; there f_hat is defined as 0 and
 the update does nothing.
 
-With ``composite`` set, (29) gains the prediction-error term of composite learning (not in the
-paper; approximators/composite.py, docs/composite.md), under the same projection (30).
+Options (not in the paper, each off by default, each under the same projection (30)):
+
+- ``composite``: Slotine-Li *composite adaptation*, (29) plus a normalised gradient step on the
+  instantaneous filtered prediction error (approximators/composite.py, (C1)-(C4); docs/composite.md);
+- ``composite_learning``: Pan-Yu *composite learning*, (29) plus -kappa (Q_k theta_k - N_k) with the
+  excitation of each field integrated and kept by the interval-excitation rule
+  (approximators/learning.py, (P1)-(P5)); Python engine only;
+- ``leakage``: sigma- or e-modification of (29) (approximators/leakage.py, (L1)-(L2)).
 
 The input may be normalised: X_n = (X - offset) / scale, with scale the constraint box
 (b1, b2) and offset its centre, so that a radius has the same meaning on every arm. The paper's
@@ -36,6 +42,7 @@ from blf_mujoco import kernels, resources
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
+from blf_mujoco.approximators.leakage import LeakageParams, leak_code
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import PositiveFloat, StrictModel
@@ -74,6 +81,7 @@ class LocallyWeightedNN(Approximator):
         n_in: int | None = None,
         composite: CompositeParams | None = None,
         dt: float | None = None,
+        leakage: LeakageParams | None = None,
     ):
         centers = np.asarray(centers, dtype=float)
         if centers.size == 0:
@@ -88,6 +96,7 @@ class LocallyWeightedNN(Approximator):
             raise ValueError("mu must be positive")
         self.eta = float(eta)  # learning rate of (29)
         self.c_theta = float(c_theta)  # projection bound of (30)
+        self.leak_kind, self.leak_sigma = leak_code(leakage)  # (L1)-(L2) of approximators/leakage.py
         self.capacity = int(capacity) if capacity is not None else N0
         if self.capacity < max(N0, 1):
             raise ValueError("capacity must hold the initial centres and at least one field")
@@ -143,6 +152,8 @@ class LocallyWeightedNN(Approximator):
         self.composite.observe(qd, b)
 
     def update(self, xi: np.ndarray, dt: float) -> None:
+        if self.leak_kind:  # (L1)/(L2): the leakage's exact flow over dt, before the gradient step
+            kernels.lwnn_leak(self.theta_buf, self.nf, xi, self.leak_kind, dt * self.eta * self.leak_sigma)
         pf = self.composite
         if pf is None:
             kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
@@ -164,7 +175,8 @@ class LocallyWeightedNN(Approximator):
         return NNView(kind=1, composite=comp, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
                       theta=self.theta_buf, nf=self.nf, mu2_new=self.mu**2, allocate=self.allocate,
                       w_gen=self.w_gen, xn=self.xn, active=self.active, wbar=self.wbar, phi=self.phi,
-                      dt_eta=dt * self.eta, c_theta=self.c_theta)
+                      dt_eta=dt * self.eta, c_theta=self.c_theta, leak_kind=self.leak_kind,
+                      dt_eta_sigma=dt * self.eta * self.leak_sigma)
 
     @property
     def n_neurons(self) -> int:
@@ -209,7 +221,8 @@ class LWNNParams(StrictModel):
     normalize: bool = True  # X -> (X - box centre) / box half-width
     capacity: int = Field(default=200, ge=1)  # online layout: most fields allocated
     w_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max w_k <= w_gen
-    composite: CompositeParams | None = None  # composite learning (not in the paper): docs/composite.md
+    composite: CompositeParams | None = None  # composite adaptation (Slotine-Li; not in the paper): docs/composite.md
+    leakage: LeakageParams | None = None  # sigma- or e-modification of (29) (not in the paper)
 
 
 _KEY = "controller.approximator"
@@ -242,4 +255,5 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
                           f"{fields} fields on {d} inputs")
     return LocallyWeightedNN(centers, ctx.n, p.mu, p.eta, p.c_theta, offset=offset, scale=scale,
                              capacity=p.capacity if online else None,
-                             w_gen=p.w_gen if online else None, n_in=d, composite=p.composite, dt=ctx.dt)
+                             w_gen=p.w_gen if online else None, n_in=d, composite=p.composite, dt=ctx.dt,
+                             leakage=p.leakage)

@@ -21,9 +21,12 @@ and 7-DOF arms, where a grid of 3^(2n) neurons is not.
 Unlike the LWNN, every neuron is non-zero everywhere: each step evaluates and updates all
 allocated neurons.
 
-With ``composite`` set, the update gains the prediction-error term of composite learning (not in
-the paper; approximators/composite.py, (C1)-(C4), with Psi = S(X)), under the same sigma-modification
-and projection.
+With ``composite`` set, the update gains the prediction-error term of Slotine-Li composite
+adaptation (not in the paper; approximators/composite.py, (C1)-(C4), with Psi = S(X)), under the
+same leakage and projection. ``sigma`` is the sigma-modification as an Euler step,
+W <- (1 - dt Gamma sigma) W; ``leakage`` (approximators/leakage.py) is the sigma- or
+e-modification (L1)-(L2) as the leakage's exact flow, W <- exp(-r) W, the same option as the
+LWNN's; a network takes one of the two.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from blf_mujoco import kernels, resources
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
+from blf_mujoco.approximators.leakage import LeakageParams, leak_code
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import NonNegativeFloat, PositiveFloat, StrictModel
@@ -48,7 +52,8 @@ class GaussianRBF(Approximator):
     def __init__(self, centers, n_out: int, width: float, gamma: float, sigma: float = 0.0,
                  c_w: float | None = None, offset=None, scale=None, capacity: int | None = None,
                  s_gen: float | None = None, n_in: int | None = None,
-                 composite: CompositeParams | None = None, dt: float | None = None):
+                 composite: CompositeParams | None = None, dt: float | None = None,
+                 leakage: LeakageParams | None = None):
         centers = np.asarray(centers, dtype=float)
         if centers.size == 0:
             if n_in is None or s_gen is None:
@@ -69,7 +74,10 @@ class GaussianRBF(Approximator):
         if self.width <= 0:
             raise ValueError("width must be positive")
         self.gamma = float(gamma)  # Gamma (scalar gain)
-        self.sigma = float(sigma)  # sigma-modification
+        self.sigma = float(sigma)  # sigma-modification (Euler step)
+        self.leak_kind, self.leak_sigma = leak_code(leakage)  # (L1)-(L2) of approximators/leakage.py
+        if self.sigma and self.leak_kind:
+            raise ValueError("sigma and leakage are two forms of one term: give one")
         self.c_w = None if c_w is None else float(c_w)  # projection bound, or none
         self.offset = np.zeros(d) if offset is None else np.asarray(offset, dtype=float)
         self.scale = np.ones(d) if scale is None else np.asarray(scale, dtype=float)
@@ -130,6 +138,8 @@ class GaussianRBF(Approximator):
         g = dt * self.gamma
         if self.sigma:
             self.W *= 1.0 - g * self.sigma
+        if self.leak_kind:
+            self.W *= kernels.leak_factor(xi, self.leak_kind, g * self.leak_sigma)
         self.W += g * np.outer(self.S, xi)
         if pf is not None:  # (C4), then the filters (C2) advance with this period's b and S
             self.W += g_c * np.outer(self.S_f, pf.eps)
@@ -201,7 +211,8 @@ class RBFParams(StrictModel):
     normalize: bool = True  # X -> (X - box centre) / box half-width
     capacity: int = Field(default=200, ge=1)  # online layout: most neurons allocated
     s_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max S_k(X) <= s_gen
-    composite: CompositeParams | None = None  # composite learning (not in the paper): docs/composite.md
+    composite: CompositeParams | None = None  # composite adaptation (Slotine-Li; not in the paper): docs/composite.md
+    leakage: LeakageParams | None = None  # sigma- or e-modification (L1)-(L2) (not in the paper)
 
 
 _KEY = "controller.approximator"
@@ -229,9 +240,12 @@ def build_rbf(p: RBFParams, ctx: ApproximatorContext) -> GaussianRBF:
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
     online = p.layout == "online"
     check(p.composite, ctx.dt, _KEY)
+    if p.leakage is not None and p.sigma > 0:
+        raise ConfigValueError(f"{_KEY}.leakage", "sigma and leakage are two forms of one term: give one "
+                                                  "(leakage = {kind = \"sigma\", sigma = ...} is the exact-flow form)")
     neurons = p.capacity if online else len(centers)
     key = {"online": "capacity", "grid": "grid_points"}.get(p.layout, "centers")
     resources.check_bytes(f"{_KEY}.{key}", rbf_bytes(neurons, d, ctx.n), f"{neurons} neurons on {d} inputs")
     return GaussianRBF(centers, ctx.n, width, p.gamma, p.sigma, p.c_w, offset=offset, scale=scale,
                        capacity=p.capacity if online else None, s_gen=p.s_gen if online else None,
-                       n_in=d, composite=p.composite, dt=ctx.dt)
+                       n_in=d, composite=p.composite, dt=ctx.dt, leakage=p.leakage)
