@@ -35,8 +35,10 @@ class Approximator(ABC):
         """Neurons with a non-zero weight at the last evaluated X."""
         return self.n_neurons
 
-    #: Composite learning (approximators/composite.py), or None: when set, the controller calls
-    #: ``observe(qd, b)`` with the measured q' and b = M_n^-1 tau_a before each :meth:`update`.
+    #: The state of a prediction-error update (Slotine-Li composite adaptation, approximators/
+    #: composite.py, or Pan-Yu composite learning, approximators/learning.py), or None: when set, the
+    #: controller calls ``observe(qd, b)`` with the measured q' and b = M_n^-1 tau_a before each
+    #: :meth:`update`.
     composite = None
 
     def parameters(self) -> np.ndarray | None:

@@ -43,6 +43,8 @@ from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.leakage import LeakageParams, leak_code
+from blf_mujoco.approximators.learning import CompositeLearningParams, LearningState, learning_bytes
+from blf_mujoco.approximators.learning import check as check_learning
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import PositiveFloat, StrictModel
@@ -82,6 +84,7 @@ class LocallyWeightedNN(Approximator):
         composite: CompositeParams | None = None,
         dt: float | None = None,
         leakage: LeakageParams | None = None,
+        composite_learning: CompositeLearningParams | None = None,
     ):
         centers = np.asarray(centers, dtype=float)
         if centers.size == 0:
@@ -116,10 +119,17 @@ class LocallyWeightedNN(Approximator):
         self.wbar = np.zeros(C)
         self.phi = np.zeros((C, d + 1))
         self.na = 0
-        # Composite learning: the prediction filter and each field's filtered regressor (C2).
-        if composite is not None and dt is None:
-            raise ValueError("composite learning needs the control period dt")
+        # Composite adaptation: the prediction filter and each field's filtered regressor (C2).
+        if (composite is not None or composite_learning is not None) and dt is None:
+            raise ValueError("composite adaptation and composite learning need the control period dt")
+        if composite is not None and composite_learning is not None:
+            raise ValueError("composite adaptation and composite learning are two updates: give one")
         self.composite = PredictionFilter(composite, n_out, dt) if composite is not None else None
+        # Composite learning (approximators/learning.py): its state also takes observe(q', b).
+        self.learning = (LearningState(composite_learning, C, d + 1, n_out, dt)
+                         if composite_learning is not None else None)
+        if self.learning is not None:
+            self.composite = self.learning
         rows = C if composite is not None else 1
         self.psi_f = np.zeros((rows, d + 1))
         self.last = np.full(rows, -1, dtype=np.int64)  # last period each field was active; -1: not live
@@ -154,6 +164,14 @@ class LocallyWeightedNN(Approximator):
     def update(self, xi: np.ndarray, dt: float) -> None:
         if self.leak_kind:  # (L1)/(L2): the leakage's exact flow over dt, before the gradient step
             kernels.lwnn_leak(self.theta_buf, self.nf, xi, self.leak_kind, dt * self.eta * self.leak_sigma)
+        ls = self.learning
+        if ls is not None:  # (P2)-(P5)
+            kernels.lwnn_update_learning(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
+                                         dt * self.eta, self.c_theta, self.xn, self.centers_buf, ls.zf, ls.Q,
+                                         ls.N, ls.Qs, ls.Ns, ls.smin, ls.trs, ls.stamp, ls.stored, ls.state,
+                                         ls.qd, ls.qd_prev, ls.a_f, ls.b, ls.b_f, ls.y, ls.alpha, ls.inv_dt,
+                                         ls.dt_kappa, ls.log_g, ls.phi_f, ls.work, ls.tmp)
+            return
         pf = self.composite
         if pf is None:
             kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
@@ -170,7 +188,10 @@ class LocallyWeightedNN(Approximator):
         return self.theta_buf
 
     def compiled_view(self, dt: float):
-        """The :class:`blf_mujoco.views.NNView` of this network (its arrays, shared, not copied)."""
+        """The :class:`blf_mujoco.views.NNView` of this network (its arrays, shared, not copied); None
+        with composite learning (approximators/learning.py runs in the Python engine only)."""
+        if self.learning is not None:
+            return None
         comp = composite_view(self.composite, self.n_out, self.psi_f, self.last, self.live)
         return NNView(kind=1, composite=comp, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
                       theta=self.theta_buf, nf=self.nf, mu2_new=self.mu**2, allocate=self.allocate,
@@ -223,6 +244,8 @@ class LWNNParams(StrictModel):
     w_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max w_k <= w_gen
     composite: CompositeParams | None = None  # composite adaptation (Slotine-Li; not in the paper): docs/composite.md
     leakage: LeakageParams | None = None  # sigma- or e-modification of (29) (not in the paper)
+    #: Pan-Yu composite learning with interval excitation (not in the paper): approximators/learning.py
+    composite_learning: CompositeLearningParams | None = None
 
 
 _KEY = "controller.approximator"
@@ -249,11 +272,16 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
     online = p.layout == "online"
     check(p.composite, ctx.dt, _KEY)
+    check_learning(p.composite_learning, ctx.dt, _KEY)
+    if p.composite is not None and p.composite_learning is not None:
+        raise ConfigValueError(f"{_KEY}.composite_learning", "composite adaptation (composite) and composite "
+                                                             "learning are two updates: give one")
     fields = p.capacity if online else len(centers)
     key = {"online": "capacity", "grid": "grid_points", "explicit": "centers"}.get(p.layout, "layout")
-    resources.check_bytes(f"{_KEY}.{key}", lwnn_bytes(fields, d, ctx.n, p.composite is not None),
+    cl = learning_bytes(fields, d + 1, ctx.n) if p.composite_learning is not None else 0
+    resources.check_bytes(f"{_KEY}.{key}", lwnn_bytes(fields, d, ctx.n, p.composite is not None) + cl,
                           f"{fields} fields on {d} inputs")
     return LocallyWeightedNN(centers, ctx.n, p.mu, p.eta, p.c_theta, offset=offset, scale=scale,
                              capacity=p.capacity if online else None,
                              w_gen=p.w_gen if online else None, n_in=d, composite=p.composite, dt=ctx.dt,
-                             leakage=p.leakage)
+                             leakage=p.leakage, composite_learning=p.composite_learning)
