@@ -16,8 +16,11 @@ Presets (documented in docs/compare.md):
 
     scenario     the scenario's own [controller], unchanged
     blf_lwnn     the scenario's BLF gains with its LWNN (or the LWNN defaults if it has none)
-    blf_composite  blf_lwnn with composite adaptation (docs/composite.md)
+    blf_composite  blf_lwnn with Slotine-Li composite adaptation (docs/composite.md)
     blf_none     the same gains with f_hat = 0: the ablation that shows what the NN adds
+    blf_sigma    blf_lwnn with sigma-modification of (29) (approximators/leakage.py)
+    blf_emod     blf_lwnn with e-modification of (29)
+    blf_composite_learning  blf_lwnn with Pan-Yu composite learning, interval excitation (approximators/learning.py)
     blf_rbf      the same gains with a Gaussian RBF network (He, Chen & Yin 2016): on the LWNN's grid,
                  or allocated online (width mu/2) where the LWNN is, with its learning rate and
                  projection bound where the scenario has them
@@ -240,11 +243,56 @@ def _blf(name: str):
 
 
 register_preset("blf_lwnn", "BLF (the scenario's gains) with the locally weighted NN")(_blf("blf_lwnn"))
-register_preset("blf_composite", f"blf_lwnn with composite adaptation (gain {COMPOSITE_GAIN:g} 1/s, bandwidth "
+register_preset("blf_composite", f"blf_lwnn with Slotine-Li composite adaptation (gain {COMPOSITE_GAIN:g} 1/s, bandwidth "
                                  f"{COMPOSITE_BANDWIDTH:g} rad/s; docs/composite.md)")(_blf("blf_composite"))
 register_preset("blf_none", "BLF (the scenario's gains) with f_hat = 0: no learning (ablation)")(_blf("blf_none"))
 register_preset("blf_rbf", "BLF (the scenario's gains) with a Gaussian RBF network (grid, or online like the "
                            "LWNN)")(_blf("blf_rbf"))
+
+
+# ------------------------------------------------------------------------------ update-law ablations
+# (issue 19 item 3; docs/compare.md): blf_lwnn with another learning update. Each keeps the
+# scenario's BLF gains and LWNN (the LWNN defaults if it has none); a leakage or composite_learning
+# table of the scenario's own LWNN is kept as it is.
+
+#: sigma of the blf_sigma and blf_emod presets (approximators/leakage.py, (L1)-(L2)): per kind, the
+#: sigma with the lowest last-period rms e1 among the ok runs of the trial
+#: ``python -m blf_mujoco.experiments.leakage`` (two_link_sine, 2 periods; the table is in docs/compare.md).
+LEAK_SIGMA = 0.001
+EMOD_SIGMA = 0.01
+#: Composite learning of the blf_composite_learning preset (approximators/learning.py, (P1)-(P5)):
+#: kappa (1/s), the filter's bandwidth (rad/s, that of blf_composite) and the forgetting rate (1/s, a
+#: window of about 2 s, a third of the shipped sine references' period), capped for the control period
+#: (bandwidth dt <= 0.1, forgetting dt <= 0.1).
+CL_KAPPA = 20.0
+CL_BANDWIDTH = COMPOSITE_BANDWIDTH
+CL_FORGETTING = 0.5
+
+
+def _blf_update(name: str):
+    def build(scn, res) -> dict:
+        base, own, lw = _blf_base(name, scn)
+        approx = copy.deepcopy(own) if lw is not None else {"kind": "lwnn"}
+        dt = res.control_dt
+        if name == "blf_composite_learning":
+            approx.pop("composite", None)  # one prediction-error update at a time
+            approx.setdefault("composite_learning", {"kappa": CL_KAPPA, "bandwidth": min(CL_BANDWIDTH, 0.1 / dt),
+                                                     "forgetting": min(CL_FORGETTING, 0.1 / dt)})
+        else:
+            approx.setdefault("leakage", {"kind": "sigma" if name == "blf_sigma" else "e",
+                                          "sigma": LEAK_SIGMA if name == "blf_sigma" else EMOD_SIGMA})
+        return {**base, "approximator": approx}
+
+    return build
+
+
+register_preset("blf_sigma", f"blf_lwnn with sigma-modification, sigma {LEAK_SIGMA:g} (Ioannou & Kokotovic; "
+                             f"approximators/leakage.py)")(_blf_update("blf_sigma"))
+register_preset("blf_emod", f"blf_lwnn with e-modification, sigma {EMOD_SIGMA:g} (Narendra & Annaswamy; "
+                            f"approximators/leakage.py)")(_blf_update("blf_emod"))
+register_preset("blf_composite_learning", f"blf_lwnn with Pan-Yu composite learning (interval excitation; kappa "
+                                          f"{CL_KAPPA:g} 1/s, bandwidth {CL_BANDWIDTH:g} rad/s, forgetting "
+                                          f"{CL_FORGETTING:g} 1/s; Python engine)")(_blf_update("blf_composite_learning"))
 
 
 # ------------------------------------------------------------------------------ the one rule

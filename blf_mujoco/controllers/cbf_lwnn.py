@@ -108,5 +108,9 @@ def build_cbf_lwnn(p: CBFLWNNParams, ctx: ControllerContext) -> CBFQPController:
     if as_table(p.approximator).get("composite") is not None:
         raise ConfigValueError("controller.approximator.composite", "cbf_lwnn learns from its own prediction "
                                                                     "error: composite adaptation is not used")
+    if as_table(p.approximator).get("composite_learning") is not None:
+        raise ConfigValueError("controller.approximator.composite_learning", "cbf_lwnn learns from its own "
+                                                                             "prediction error: composite learning "
+                                                                             "is not used")
     approx = build_approximator(p.approximator, ctx)
     return build_filter(p, ctx, learned=LearnedDrift(ctx.n, ctx.dt, approx, p.bandwidth))
