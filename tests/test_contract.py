@@ -109,3 +109,18 @@ def test_every_scenario_documents_itself(path):
     scn = scenario.load(path)
     assert scn.cfg.scenario.description
     assert path.stem == scn.cfg.scenario.name
+
+
+#: The update-law ablation presets (docs/compare.md), each run SHORT on a shipped arm.
+UPDATE_PRESETS = ["blf_sigma", "blf_emod", "blf_composite_learning"]
+
+
+@pytest.mark.parametrize("name", ["two_link_sine", "panda_sine"])
+def test_update_law_presets_run_and_hold_their_constraints(name):
+    from blf_mujoco import compare
+
+    for e in compare.entries(scenario.load(name, SHORT), UPDATE_PRESETS):
+        m = runner.run_scenario(e.scn, None)[1].metrics
+        assert m["status"] == "ok", (name, e.name, m["status"])
+        assert m["engine"] == ("python" if e.name == "blf_composite_learning" else "compiled")
+        assert m["steps"] > 0 and np.isfinite(m["rms_e1"]).all()

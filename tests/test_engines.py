@@ -45,6 +45,13 @@ CASES = [
     ("panda_model_error", ["sim.t_end=1.5", "metrics.settle_time=0.5", "sensor.qd_noise=0.001",
                            "plant.payload.mass=0.5", "plant.payload.t_on=0.5",
                            "controller.approximator.composite={gain=800.0, bandwidth=100.0}"]),
+    # leakage of the update (approximators/leakage.py): sigma-modification on the grid, e-modification
+    # with composite adaptation and anti-windup on the online 7-DOF LWNN
+    ("two_link_sine", ["sim.t_end=1.5", "metrics.settle_time=0.5",
+                       'controller.approximator.leakage={kind="sigma", sigma=0.1}']),
+    ("panda_sine", ["sim.t_end=1.0", "metrics.settle_time=0.5", "controller.anti_windup=true",
+                    'controller.approximator.leakage={kind="e", sigma=1.0}',
+                    "controller.approximator.composite={gain=500.0, bandwidth=50.0}"]),
     # a run longer than one block of the loop (4096 steps), recorded every 7th step
     ("paper_one_link_corrected", ["sim.t_end=9.5", "output.record_every=7"]),
 ]
