@@ -239,7 +239,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                     kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)
                     if n_leak_kind != 0:  # sigma- or e-modification, as the LWNN's update
                         kernels.lwnn_leak(n_theta, nf, xi_update, n_leak_kind, n_dt_eta_sigma)
-                    if comp_on:  # composite learning, as BLFController.compute and the LWNN's update
+                    if comp_on:  # composite adaptation, as BLFController.compute and the LWNN's update
                         kernels.lwnn_update_composite(n_theta, n_active, na, n_wbar, n_phi, xi_update,
                                                       n_dt_eta, n_c_theta, psi_f, last, live, cstate, qdm,
                                                       qd_prev, a_f, minv_tau, b_f, eps, c_alpha, c_inv_dt,

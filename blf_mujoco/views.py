@@ -118,7 +118,7 @@ class BLFLaw(NamedTuple):
 
 
 class CompositeView(NamedTuple):
-    """Composite learning of the LWNN (approximators/composite.py, (C1)-(C4)); ``on`` False: off."""
+    """Slotine-Li composite adaptation of the LWNN (approximators/composite.py, (C1)-(C4)); ``on`` False: off."""
 
     on: bool
     psi_f: np.ndarray  # (capacity, 2n + 1) filtered regressors
@@ -137,7 +137,7 @@ class CompositeView(NamedTuple):
 
 def composite_view(pf, n: int, psi_f: np.ndarray, last: np.ndarray, live: np.ndarray) -> CompositeView:
     """The CompositeView of a :class:`~blf_mujoco.approximators.composite.PredictionFilter` (arrays
-    shared), or the typed placeholder of composite learning off (``pf`` None)."""
+    shared), or the typed placeholder of composite adaptation off (``pf`` None)."""
     if pf is None:
         z = np.zeros(n)
         return CompositeView(on=False, psi_f=psi_f, last=last, live=live, state=np.zeros(2, dtype=np.int64),

@@ -1,4 +1,6 @@
-"""Composite learning (not in the paper; docs/composite.md): a prediction-error term added to the
+"""Slotine-Li composite adaptation (Slotine & Li, "Composite adaptive control of robot manipulators",
+Automatica 25(4), 1989; not in the paper; docs/composite.md): an instantaneous filtered
+prediction-error term added to the
 approximator's update, for the LWNN and the RBF network. The paper's update (29) stays the default.
 
 The plant as the controller models it is q'' = f(X) + b, b = M_n(q)^-1 tau_a, with M_n the
@@ -39,7 +41,7 @@ FORGET_TIME_CONSTANTS = 18.0
 
 
 class CompositeParams(StrictModel):
-    """``[controller.approximator.composite]``: composite learning (docs/composite.md)."""
+    """``[controller.approximator.composite]``: Slotine-Li composite adaptation (docs/composite.md)."""
 
     gain: PositiveFloat  # 1/s, gain of the prediction-error term of (C4); gain * dt <= 1
     bandwidth: PositiveFloat  # rad/s, lambda_f of the filter (C1)-(C2); bandwidth * dt <= 0.5

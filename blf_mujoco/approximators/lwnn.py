@@ -38,7 +38,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from blf_mujoco import kernels, resources
+from blf_mujoco import kernels, kernels_learning, resources
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
@@ -158,7 +158,7 @@ class LocallyWeightedNN(Approximator):
         return out
 
     def observe(self, qd: np.ndarray, b: np.ndarray) -> None:
-        """Composite learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
+        """Composite adaptation or learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
         self.composite.observe(qd, b)
 
     def update(self, xi: np.ndarray, dt: float) -> None:
@@ -166,11 +166,11 @@ class LocallyWeightedNN(Approximator):
             kernels.lwnn_leak(self.theta_buf, self.nf, xi, self.leak_kind, dt * self.eta * self.leak_sigma)
         ls = self.learning
         if ls is not None:  # (P2)-(P5)
-            kernels.lwnn_update_learning(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
-                                         dt * self.eta, self.c_theta, self.xn, self.centers_buf, ls.zf, ls.Q,
-                                         ls.N, ls.Qs, ls.Ns, ls.smin, ls.trs, ls.stamp, ls.stored, ls.state,
-                                         ls.qd, ls.qd_prev, ls.a_f, ls.b, ls.b_f, ls.y, ls.alpha, ls.inv_dt,
-                                         ls.dt_kappa, ls.log_g, ls.phi_f, ls.work, ls.tmp)
+            kernels_learning.lwnn_update_learning(
+                self.theta_buf, self.active, self.na, self.wbar, self.phi, xi, dt * self.eta, self.c_theta,
+                self.xn, self.centers_buf, ls.zf, ls.Q, ls.N, ls.Qs, ls.Ns, ls.smin, ls.trs, ls.stamp, ls.stored,
+                ls.state, ls.qd, ls.qd_prev, ls.a_f, ls.b, ls.b_f, ls.y, ls.alpha, ls.inv_dt, ls.dt_kappa,
+                ls.log_g, ls.phi_f, ls.work, ls.tmp)
             return
         pf = self.composite
         if pf is None:

@@ -86,7 +86,7 @@ class GaussianRBF(Approximator):
         self._diff_buf = np.zeros((self.capacity, d))
         self._S_buf = np.zeros(self.capacity)
         if composite is not None and dt is None:
-            raise ValueError("composite learning needs the control period dt")
+            raise ValueError("composite adaptation needs the control period dt")
         self.composite = PredictionFilter(composite, n_out, dt) if composite is not None else None
         self._Sf_buf = np.zeros(self.capacity)  # filtered regressor H[S] (C2); 0 for a new neuron
         self._pred = np.zeros(n_out)
@@ -124,7 +124,7 @@ class GaussianRBF(Approximator):
         return out
 
     def observe(self, qd: np.ndarray, b: np.ndarray) -> None:
-        """Composite learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
+        """Composite adaptation: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
         self.composite.observe(qd, b)
 
     def update(self, xi: np.ndarray, dt: float) -> None:
