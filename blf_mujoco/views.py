@@ -121,7 +121,7 @@ class BLFLaw(NamedTuple):
 
 
 class CompositeView(NamedTuple):
-    """Composite learning of the LWNN (approximators/composite.py, (C1)-(C4)); ``on`` False: off."""
+    """Slotine-Li composite adaptation of the LWNN (approximators/composite.py, (C1)-(C4)); ``on`` False: off."""
 
     on: bool
     psi_f: np.ndarray  # (capacity, 2n + 1) filtered regressors
@@ -140,7 +140,7 @@ class CompositeView(NamedTuple):
 
 def composite_view(pf, n: int, psi_f: np.ndarray, last: np.ndarray, live: np.ndarray) -> CompositeView:
     """The CompositeView of a :class:`~blf_mujoco.approximators.composite.PredictionFilter` (arrays
-    shared), or the typed placeholder of composite learning off (``pf`` None)."""
+    shared), or the typed placeholder of composite adaptation off (``pf`` None)."""
     if pf is None:
         z = np.zeros(n)
         return CompositeView(on=False, psi_f=psi_f, last=last, live=live, state=np.zeros(2, dtype=np.int64),
@@ -171,6 +171,8 @@ class NNView(NamedTuple):
     phi: np.ndarray
     dt_eta: float
     c_theta: float
+    leak_kind: int  # leakage of the update (approximators/leakage.py): 0 none, 1 sigma-, 2 e-modification
+    dt_eta_sigma: float  # dt eta sigma of (L1)-(L2)
 
 
 def no_nn(n: int) -> NNView:
@@ -180,7 +182,8 @@ def no_nn(n: int) -> NNView:
     return NNView(kind=0, composite=off, offset=np.zeros(d), scale=np.ones(d), centers=np.zeros((1, d)), mu2=np.ones(1),
                   theta=np.zeros((1, d + 1, n)), nf=np.zeros(1, dtype=np.int64), mu2_new=1.0,
                   allocate=False, w_gen=0.0, xn=np.zeros(d), active=np.zeros(1, dtype=np.int64),
-                  wbar=np.zeros(1), phi=np.zeros((1, d + 1)), dt_eta=0.0, c_theta=1.0)
+                  wbar=np.zeros(1), phi=np.zeros((1, d + 1)), dt_eta=0.0, c_theta=1.0, leak_kind=0,
+                  dt_eta_sigma=0.0)
 
 
 def placeholder_law() -> tuple[BLFLaw, NominalView, NNView]:

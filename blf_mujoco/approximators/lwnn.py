@@ -17,8 +17,14 @@ would leave it: an entry at the bound with an outward push stays at the bound.
 Where no w_k is non-zero (X outside every field) wbar is 0/0; there f_hat is defined as 0 and
 the update does nothing.
 
-With ``composite`` set, (29) gains the prediction-error term of composite learning (not in the
-paper; approximators/composite.py, docs/composite.md), under the same projection (30).
+Options (not in the paper, each off by default, each under the same projection (30)):
+
+- ``composite``: Slotine-Li *composite adaptation*, (29) plus a normalised gradient step on the
+  instantaneous filtered prediction error (approximators/composite.py, (C1)-(C4); docs/composite.md);
+- ``composite_learning``: Pan-Yu *composite learning*, (29) plus -kappa (Q_k theta_k - N_k) with the
+  excitation of each field integrated and kept by the interval-excitation rule
+  (approximators/learning.py, (P1)-(P5)); Python engine only;
+- ``leakage``: sigma- or e-modification of (29) (approximators/leakage.py, (L1)-(L2)).
 
 The input may be normalised: X_n = (X - offset) / scale, with scale the constraint box
 (b1, b2) and offset its centre, so that a radius has the same meaning on every arm. The paper's
@@ -32,10 +38,13 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from blf_mujoco import kernels, resources
+from blf_mujoco import kernels, kernels_learning, resources
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
 from blf_mujoco.approximators.layouts import fixed_centers
+from blf_mujoco.approximators.leakage import LeakageParams, leak_code
+from blf_mujoco.approximators.learning import CompositeLearningParams, LearningState, learning_bytes
+from blf_mujoco.approximators.learning import check as check_learning
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import PositiveFloat, StrictModel
@@ -74,6 +83,8 @@ class LocallyWeightedNN(Approximator):
         n_in: int | None = None,
         composite: CompositeParams | None = None,
         dt: float | None = None,
+        leakage: LeakageParams | None = None,
+        composite_learning: CompositeLearningParams | None = None,
     ):
         centers = np.asarray(centers, dtype=float)
         if centers.size == 0:
@@ -88,6 +99,7 @@ class LocallyWeightedNN(Approximator):
             raise ValueError("mu must be positive")
         self.eta = float(eta)  # learning rate of (29)
         self.c_theta = float(c_theta)  # projection bound of (30)
+        self.leak_kind, self.leak_sigma = leak_code(leakage)  # (L1)-(L2) of approximators/leakage.py
         self.capacity = int(capacity) if capacity is not None else N0
         if self.capacity < max(N0, 1):
             raise ValueError("capacity must hold the initial centres and at least one field")
@@ -107,10 +119,17 @@ class LocallyWeightedNN(Approximator):
         self.wbar = np.zeros(C)
         self.phi = np.zeros((C, d + 1))
         self.na = 0
-        # Composite learning: the prediction filter and each field's filtered regressor (C2).
-        if composite is not None and dt is None:
-            raise ValueError("composite learning needs the control period dt")
+        # Composite adaptation: the prediction filter and each field's filtered regressor (C2).
+        if (composite is not None or composite_learning is not None) and dt is None:
+            raise ValueError("composite adaptation and composite learning need the control period dt")
+        if composite is not None and composite_learning is not None:
+            raise ValueError("composite adaptation and composite learning are two updates: give one")
         self.composite = PredictionFilter(composite, n_out, dt) if composite is not None else None
+        # Composite learning (approximators/learning.py): its state also takes observe(q', b).
+        self.learning = (LearningState(composite_learning, C, d + 1, n_out, dt)
+                         if composite_learning is not None else None)
+        if self.learning is not None:
+            self.composite = self.learning
         rows = C if composite is not None else 1
         self.psi_f = np.zeros((rows, d + 1))
         self.last = np.full(rows, -1, dtype=np.int64)  # last period each field was active; -1: not live
@@ -139,10 +158,20 @@ class LocallyWeightedNN(Approximator):
         return out
 
     def observe(self, qd: np.ndarray, b: np.ndarray) -> None:
-        """Composite learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
+        """Composite adaptation or learning: the measured q' (rad/s) and b = M_n^-1 tau_a (rad/s^2) of this period."""
         self.composite.observe(qd, b)
 
     def update(self, xi: np.ndarray, dt: float) -> None:
+        if self.leak_kind:  # (L1)/(L2): the leakage's exact flow over dt, before the gradient step
+            kernels.lwnn_leak(self.theta_buf, self.nf, xi, self.leak_kind, dt * self.eta * self.leak_sigma)
+        ls = self.learning
+        if ls is not None:  # (P2)-(P5)
+            kernels_learning.lwnn_update_learning(
+                self.theta_buf, self.active, self.na, self.wbar, self.phi, xi, dt * self.eta, self.c_theta,
+                self.xn, self.centers_buf, ls.zf, ls.Q, ls.N, ls.Qs, ls.Ns, ls.smin, ls.trs, ls.stamp, ls.stored,
+                ls.state, ls.qd, ls.qd_prev, ls.a_f, ls.b, ls.b_f, ls.y, ls.alpha, ls.inv_dt, ls.dt_kappa,
+                ls.log_g, ls.phi_f, ls.work, ls.tmp)
+            return
         pf = self.composite
         if pf is None:
             kernels.lwnn_update(self.theta_buf, self.active, self.na, self.wbar, self.phi, xi,
@@ -159,12 +188,16 @@ class LocallyWeightedNN(Approximator):
         return self.theta_buf
 
     def compiled_view(self, dt: float):
-        """The :class:`blf_mujoco.views.NNView` of this network (its arrays, shared, not copied)."""
+        """The :class:`blf_mujoco.views.NNView` of this network (its arrays, shared, not copied); None
+        with composite learning (approximators/learning.py runs in the Python engine only)."""
+        if self.learning is not None:
+            return None
         comp = composite_view(self.composite, self.n_out, self.psi_f, self.last, self.live)
         return NNView(kind=1, composite=comp, offset=self.offset, scale=self.scale, centers=self.centers_buf, mu2=self.mu2,
                       theta=self.theta_buf, nf=self.nf, mu2_new=self.mu**2, allocate=self.allocate,
                       w_gen=self.w_gen, xn=self.xn, active=self.active, wbar=self.wbar, phi=self.phi,
-                      dt_eta=dt * self.eta, c_theta=self.c_theta)
+                      dt_eta=dt * self.eta, c_theta=self.c_theta, leak_kind=self.leak_kind,
+                      dt_eta_sigma=dt * self.eta * self.leak_sigma)
 
     @property
     def n_neurons(self) -> int:
@@ -209,7 +242,10 @@ class LWNNParams(StrictModel):
     normalize: bool = True  # X -> (X - box centre) / box half-width
     capacity: int = Field(default=200, ge=1)  # online layout: most fields allocated
     w_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max w_k <= w_gen
-    composite: CompositeParams | None = None  # composite learning (not in the paper): docs/composite.md
+    composite: CompositeParams | None = None  # composite adaptation (Slotine-Li; not in the paper): docs/composite.md
+    leakage: LeakageParams | None = None  # sigma- or e-modification of (29) (not in the paper)
+    #: Pan-Yu composite learning with interval excitation (not in the paper): approximators/learning.py
+    composite_learning: CompositeLearningParams | None = None
 
 
 _KEY = "controller.approximator"
@@ -236,10 +272,16 @@ def build_lwnn(p: LWNNParams, ctx: ApproximatorContext) -> LocallyWeightedNN:
     offset, scale = (ctx.x_offset, ctx.x_scale) if p.normalize else (None, None)
     online = p.layout == "online"
     check(p.composite, ctx.dt, _KEY)
+    check_learning(p.composite_learning, ctx.dt, _KEY)
+    if p.composite is not None and p.composite_learning is not None:
+        raise ConfigValueError(f"{_KEY}.composite_learning", "composite adaptation (composite) and composite "
+                                                             "learning are two updates: give one")
     fields = p.capacity if online else len(centers)
     key = {"online": "capacity", "grid": "grid_points", "explicit": "centers"}.get(p.layout, "layout")
-    resources.check_bytes(f"{_KEY}.{key}", lwnn_bytes(fields, d, ctx.n, p.composite is not None),
+    cl = learning_bytes(fields, d + 1, ctx.n) if p.composite_learning is not None else 0
+    resources.check_bytes(f"{_KEY}.{key}", lwnn_bytes(fields, d, ctx.n, p.composite is not None) + cl,
                           f"{fields} fields on {d} inputs")
     return LocallyWeightedNN(centers, ctx.n, p.mu, p.eta, p.c_theta, offset=offset, scale=scale,
                              capacity=p.capacity if online else None,
-                             w_gen=p.w_gen if online else None, n_in=d, composite=p.composite, dt=ctx.dt)
+                             w_gen=p.w_gen if online else None, n_in=d, composite=p.composite, dt=ctx.dt,
+                             leakage=p.leakage, composite_learning=p.composite_learning)
