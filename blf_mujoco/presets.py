@@ -20,7 +20,7 @@ Presets (documented in docs/compare.md):
     blf_none     the same gains with f_hat = 0: the ablation that shows what the NN adds
     blf_sigma    blf_lwnn with sigma-modification of (29) (approximators/leakage.py)
     blf_emod     blf_lwnn with e-modification of (29)
-    blf_composite_learning  blf_lwnn with Pan-Yu composite learning, interval excitation (approximators/learning.py)
+    blf_composite_learning  blf_lwnn with Pan-Yu composite learning, interval excitation (approximators/composite_learning.py)
     blf_rbf      the same gains with a Gaussian RBF network (He, Chen & Yin 2016): on the LWNN's grid,
                  or allocated online (width mu/2) where the LWNN is, with its learning rate and
                  projection bound where the scenario has them
@@ -260,7 +260,7 @@ register_preset("blf_rbf", "BLF (the scenario's gains) with a Gaussian RBF netwo
 #: ``python -m blf_mujoco.experiments.leakage`` (two_link_sine, 2 periods; the table is in docs/compare.md).
 LEAK_SIGMA = 0.001
 EMOD_SIGMA = 0.01
-#: Composite learning of the blf_composite_learning preset (approximators/learning.py, (P1)-(P5)):
+#: Composite learning of the blf_composite_learning preset (approximators/composite_learning.py, (P1)-(P5)):
 #: kappa (1/s), the filter's bandwidth (rad/s, that of blf_composite) and the forgetting rate (1/s, a
 #: window of about 2 s, a third of the shipped sine references' period), capped for the control period
 #: (bandwidth dt <= 0.1, forgetting dt <= 0.1).

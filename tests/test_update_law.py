@@ -1,13 +1,13 @@
 """Ablations of the learning update (issue 19 item 3): sigma- and e-modification
 (approximators/leakage.py, (L1)-(L2)) and Pan-Yu composite learning with interval excitation
-(approximators/learning.py, (P1)-(P5)): their maths, their validation, the presets."""
+(approximators/composite_learning.py, (P1)-(P5)): their maths, their validation, the presets."""
 
 import numpy as np
 import pytest
 
 from blf_mujoco import compare, presets, runner, scenario
+from blf_mujoco.approximators.composite_learning import CompositeLearningParams
 from blf_mujoco.approximators.leakage import LeakageParams
-from blf_mujoco.approximators.learning import CompositeLearningParams
 from blf_mujoco.approximators.lwnn import LocallyWeightedNN
 from blf_mujoco.approximators.rbf import GaussianRBF
 from blf_mujoco.errors import ScenarioError

@@ -36,7 +36,7 @@ class Approximator(ABC):
         return self.n_neurons
 
     #: The state of a prediction-error update (Slotine-Li composite adaptation, approximators/
-    #: composite.py, or Pan-Yu composite learning, approximators/learning.py), or None: when set, the
+    #: composite.py, or Pan-Yu composite learning, approximators/composite_learning.py), or None: when set, the
     #: controller calls ``observe(qd, b)`` with the measured q' and b = M_n^-1 tau_a before each
     #: :meth:`update`.
     composite = None

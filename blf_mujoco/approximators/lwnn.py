@@ -23,7 +23,7 @@ Options (not in the paper, each off by default, each under the same projection (
   instantaneous filtered prediction error (approximators/composite.py, (C1)-(C4); docs/composite.md);
 - ``composite_learning``: Pan-Yu *composite learning*, (29) plus -kappa (Q_k theta_k - N_k) with the
   excitation of each field integrated and kept by the interval-excitation rule
-  (approximators/learning.py, (P1)-(P5)); Python engine only;
+  (approximators/composite_learning.py, (P1)-(P5)); Python engine only;
 - ``leakage``: sigma- or e-modification of (29) (approximators/leakage.py, (L1)-(L2)).
 
 The input may be normalised: X_n = (X - offset) / scale, with scale the constraint box
@@ -38,13 +38,13 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from blf_mujoco import kernels, kernels_learning, resources
+from blf_mujoco import kernels, kernels_composite_learning, resources
 from blf_mujoco.approximators.base import Approximator
 from blf_mujoco.approximators.composite import CompositeParams, PredictionFilter, check
+from blf_mujoco.approximators.composite_learning import CompositeLearningParams, LearningState, learning_bytes
+from blf_mujoco.approximators.composite_learning import check as check_learning
 from blf_mujoco.approximators.layouts import fixed_centers
 from blf_mujoco.approximators.leakage import LeakageParams, leak_code
-from blf_mujoco.approximators.learning import CompositeLearningParams, LearningState, learning_bytes
-from blf_mujoco.approximators.learning import check as check_learning
 from blf_mujoco.approximators.registry import ApproximatorContext, register_approximator
 from blf_mujoco.errors import ConfigValueError
 from blf_mujoco.schema import PositiveFloat, StrictModel
@@ -125,7 +125,7 @@ class LocallyWeightedNN(Approximator):
         if composite is not None and composite_learning is not None:
             raise ValueError("composite adaptation and composite learning are two updates: give one")
         self.composite = PredictionFilter(composite, n_out, dt) if composite is not None else None
-        # Composite learning (approximators/learning.py): its state also takes observe(q', b).
+        # Composite learning (approximators/composite_learning.py): its state also takes observe(q', b).
         self.learning = (LearningState(composite_learning, C, d + 1, n_out, dt)
                          if composite_learning is not None else None)
         if self.learning is not None:
@@ -166,7 +166,7 @@ class LocallyWeightedNN(Approximator):
             kernels.lwnn_leak(self.theta_buf, self.nf, xi, self.leak_kind, dt * self.eta * self.leak_sigma)
         ls = self.learning
         if ls is not None:  # (P2)-(P5)
-            kernels_learning.lwnn_update_learning(
+            kernels_composite_learning.lwnn_update_learning(
                 self.theta_buf, self.active, self.na, self.wbar, self.phi, xi, dt * self.eta, self.c_theta,
                 self.xn, self.centers_buf, ls.zf, ls.Q, ls.N, ls.Qs, ls.Ns, ls.smin, ls.trs, ls.stamp, ls.stored,
                 ls.state, ls.qd, ls.qd_prev, ls.a_f, ls.b, ls.b_f, ls.y, ls.alpha, ls.inv_dt, ls.dt_kappa,
@@ -189,7 +189,7 @@ class LocallyWeightedNN(Approximator):
 
     def compiled_view(self, dt: float):
         """The :class:`blf_mujoco.views.NNView` of this network (its arrays, shared, not copied); None
-        with composite learning (approximators/learning.py runs in the Python engine only)."""
+        with composite learning (approximators/composite_learning.py runs in the Python engine only)."""
         if self.learning is not None:
             return None
         comp = composite_view(self.composite, self.n_out, self.psi_f, self.last, self.live)
@@ -244,7 +244,7 @@ class LWNNParams(StrictModel):
     w_gen: float = Field(default=0.1, gt=0, lt=1)  # online layout: allocate where max w_k <= w_gen
     composite: CompositeParams | None = None  # composite adaptation (Slotine-Li; not in the paper): docs/composite.md
     leakage: LeakageParams | None = None  # sigma- or e-modification of (29) (not in the paper)
-    #: Pan-Yu composite learning with interval excitation (not in the paper): approximators/learning.py
+    #: Pan-Yu composite learning with interval excitation (not in the paper): approximators/composite_learning.py
     composite_learning: CompositeLearningParams | None = None
 
 

@@ -160,7 +160,7 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
          "Psi_f,k Psi_f,k^T and N_k = int Psi_f,k y_f^T (exponential forgetting), kept at the time of the "
          "largest sigma_min(Q_k) (interval excitation), and -kappa (Q_k theta_k - N_k) joins (29) under (30); "
          "the equations (P1)-(P5), the choice of a local least-squares regressor per field and of the "
-         "forgetting window are in the docstring of `blf_mujoco/approximators/learning.py`. Preset "
+         "forgetting window are in the docstring of `blf_mujoco/approximators/composite_learning.py`. Preset "
          f"`blf_composite_learning`: kappa {presets.CL_KAPPA:g} 1/s, bandwidth {presets.CL_BANDWIDTH:g} rad/s, "
          f"forgetting {presets.CL_FORGETTING:g} 1/s; it runs in the Python engine only.",
          "",

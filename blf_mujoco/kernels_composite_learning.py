@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) of Pan-Yu composite learning (approximators/learning.py, (P2)-(P5)) for
+"""Compiled kernels (numba) of Pan-Yu composite learning (approximators/composite_learning.py, (P2)-(P5)) for
 the locally weighted NN, apart from :mod:`blf_mujoco.kernels` (which they build on) to keep each
 module under the size the architecture test allows. Called from the Python engine (the LWNN's
 update); no allocation per step (every scratch array is passed in)."""
@@ -77,7 +77,7 @@ def min_eig_sym(A, W):
 def lwnn_update_learning(theta, active, na, wbar, phi, xi, dt_eta, c_theta, xn, centers, zf, Q, N, Qs, Ns,
                          smin, trs, stamp, stored, state, qd, qd_prev, a_f, b, b_f, y, alpha, inv_dt,
                          dt_kappa, log_g, phi_f, work, tmp):
-    """Pan-Yu composite learning (P2)-(P5) of approximators/learning.py for the locally weighted NN,
+    """Pan-Yu composite learning (P2)-(P5) of approximators/composite_learning.py for the locally weighted NN,
     one control period: the excitation of the active fields (lazily forgotten), the interval-
     excitation rule, the prediction-error term on every field with a stored pair, (29) on the
     active fields, the projection (30), and the filters advanced with this period's b and X_n."""
