@@ -98,7 +98,7 @@ def sinusoid_block(k0, dt, amp, omega, phase, offset, yd, yd_dot, yd_ddot):
 
 # ------------------------------------------------------------------------------------ BLF law
 @njit(cache=True, inline="always")
-def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, e1, alpha1, e2, alpha1_dot, xi, s, X):
+def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, quad, e1, alpha1, e2, alpha1_dot, xi, s, X):
     """e1, alpha1 (6), e2, alpha1', xi (11), s (13) and the NN input X = [q, q'].
 
     Returns 0, or 1 + i if |e1_i| >= k1_i, or 1 + n + i if |e2_i| >= k2_i (also for NaN): the
@@ -113,12 +113,19 @@ def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, e1, alpha1, e2
     barrier, e_held = sign(e) hold k where abs(e) >= k, so that xi, s and the torque stay defined
     (and bounded: xi <= hold / ((1 - hold^2) k2)); e1 and e2 themselves are recorded as they are.
     The code still says which barrier was reached first at this step.
+
+    ``quad``: (3,) bool, the layers (e1, e2, e3) whose log barrier is replaced by the quadratic
+    V_i = e_i^2 / (2 k_i^2) (controllers/blf.py, "Barrier ablations"): there D_i = k_i^2 - e_i^2 of
+    (11) and (13) is k_i^2, the layer has no barrier (no code for it, nothing held) and its error
+    enters as it is. All False: the paper's law, the same arithmetic as before the flag.
     """
     n = q.shape[0]
+    quad1 = quad[0]
+    quad2 = quad[1]
     code = 0
     for i in range(n):
         e1[i] = q[i] - yd[i]
-        if code == 0 and not abs(e1[i]) < k1[i]:
+        if code == 0 and not quad1 and not abs(e1[i]) < k1[i]:
             code = 1 + i
     if code != 0 and hold == 0.0:
         alpha1[:] = math.nan
@@ -128,10 +135,10 @@ def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, e1, alpha1, e2
         s[:] = math.nan
         return code
     for i in range(n):
-        e1h = _held(e1[i], k1[i], hold)
+        e1h = e1[i] if quad1 else _held(e1[i], k1[i], hold)
         alpha1[i] = yd_dot[i] - lambda1[i] * e1h
         e2[i] = qd[i] - alpha1[i]
-        if code == 0 and not abs(e2[i]) < k2[i]:
+        if code == 0 and not quad2 and not abs(e2[i]) < k2[i]:
             code = 1 + n + i
     if code != 0 and hold == 0.0:
         alpha1_dot[:] = math.nan
@@ -139,11 +146,11 @@ def blf_errors(q, qd, yd, yd_dot, yd_ddot, lambda1, k1, k2, hold, e1, alpha1, e2
         s[:] = math.nan
         return code
     for i in range(n):
-        e1h = _held(e1[i], k1[i], hold)
-        e2h = _held(e2[i], k2[i], hold)
+        e1h = e1[i] if quad1 else _held(e1[i], k1[i], hold)
+        e2h = e2[i] if quad2 else _held(e2[i], k2[i], hold)
         alpha1_dot[i] = yd_ddot[i] - lambda1[i] * (qd[i] - yd_dot[i])
-        g2 = k2[i] * k2[i] - e2h * e2h
-        g1 = k1[i] * k1[i] - e1h * e1h
+        g2 = k2[i] * k2[i] if quad2 else k2[i] * k2[i] - e2h * e2h  # D2 of (11), (13)
+        g1 = k1[i] * k1[i] if quad1 else k1[i] * k1[i] - e1h * e1h  # D1 of (13)
         xi[i] = e2h / g2
         s[i] = 0.5 * xi[i] - alpha1_dot[i] + g2 * e1h / g1
         X[i] = q[i]
@@ -177,7 +184,7 @@ def nominal_mass_matrix(m, d, qpos, q, M):
 
 @njit(cache=True, inline="always")
 def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
-               xi, minv_e3, u, k3, decay, k3dt, tau_d, tau_c, minv_tau, rhs3, sol3):
+               xi, minv_e3, u, k3, decay, k3dt, quad3, tau_d, tau_c, minv_tau, rhs3, sol3):
     """tau_r (12), tau = tau_r + e3 (19), then e3 advanced by one period (exact split of (19)).
 
     The nominal model is evaluated at q (M into ``M``). One solve with its factorisation gives, for
@@ -186,6 +193,11 @@ def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, 
     ``tau_c`` = clip(tau, -tau_d, tau_d): the input acceleration of the nominal model
     (approximators/composite.py; the metrics' f_u). MuJoCo solves each column as it solves one
     alone (``mj_solveM`` with n = 3), so the numbers are those of three solves.
+
+    e3 over one period: exact decay, then the exact barrier map e3 <- k3 tanh(artanh(e3/k3) - k3 u dt);
+    with ``quad3`` (the quadratic V3 = e3^2 / (2 k3^2): D3 = k3^2 - e3^2 of (19) is k3^2) the
+    second map is the exact solution of the linear e3' = -k3^2 u, e3 <- e3 - k3^2 u dt, and e3 is
+    unbounded.
     """
     n = q.shape[0]
     nominal_mass_matrix(m, d, qpos, q, M)
@@ -207,6 +219,10 @@ def blf_torque(m, d, qpos, M, q, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, 
         minv_e3[i] = sol3[0, i]
         u[i] = sol3[1, i]
         minv_tau[i] = sol3[2, i]
+    if quad3:
+        for i in range(n):
+            e3_state[i] = e3_state[i] * decay - k3[i] * k3dt[i] * u[i]
+        return
     for i in range(n):
         z = math.atanh(e3_state[i] * decay / k3[i]) - k3dt[i] * u[i]
         if z > _Z_MAX:

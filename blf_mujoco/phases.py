@@ -189,6 +189,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     v, tau_r, e3, minv_e3, u, f_hat = law.v, law.tau_r, law.e3, law.minv_e3, law.u, law.f_hat
     minv_tau, tau_c, rhs3, sol3 = law.minv_tau, law.tau_c, law.rhs3, law.sol3
     tau_d, anti_windup, xi_update, hold = law.tau_d, law.anti_windup, law.xi_update, law.hold
+    quad = law.quadratic
+    quad3 = quad[2]
     nm, nd, nqpos, nM = nom.m, nom.d, nom.qpos, nom.M
     nn_on, nf = nn.kind == 1, nn.nf
     n_offset, n_scale, n_centers, n_mu2, n_theta = nn.offset, nn.scale, nn.centers, nn.mu2, nn.theta
@@ -206,7 +208,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
         _observe(r, yd_b, yd_dot_b, yd_ddot_b, noise_q, noise_qd, quant_q, quant_qd, L, qpos, qvel)
         # 2. control
         if mode == 1:  # the compiled BLF law: the kernels BLFController calls, in its order
-            code = kernels.blf_errors(qm, qdm, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, hold, e1, alpha1, e2,
+            code = kernels.blf_errors(qm, qdm, yd, yd_dot, yd_ddot, lambda1, k1_, k2_, hold, quad, e1, alpha1, e2,
                                       alpha1_dot, xi, s, X)
             if code != 0 and hold > 0.0:  # a breakdown step under the held-barrier fallback: go on
                 if bd[0] < 0:
@@ -232,7 +234,7 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
                                                n_allocate, n_w_gen, n_xn, n_active, n_wbar, n_phi, f_hat)
                 t1 = kernels.monotonic_ns(clock) if timed else 0
                 kernels.blf_torque(nm, nd, nqpos, nM, qm, e2, s, f_hat, lambda2, v, tau_r, e3_state, e3, tau,
-                                   xi, minv_e3, u, k3_, decay, k3dt, tau_d, tau_c, minv_tau, rhs3, sol3)
+                                   xi, minv_e3, u, k3_, decay, k3dt, quad3, tau_d, tau_c, minv_tau, rhs3, sol3)
                 t2 = kernels.monotonic_ns(clock) if timed else 0
                 if nn_on:
                     kernels.anti_windup(xi, tau, tau_d, anti_windup, xi_update)

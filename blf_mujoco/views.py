@@ -115,6 +115,7 @@ class BLFLaw(NamedTuple):
     rhs3: np.ndarray  # (3, n) scratch: e3, xi, tau_a, solved at once (kernels.blf_torque)
     sol3: np.ndarray  # (3, n) scratch: their solutions
     hold: float  # 0: a barrier reached stops the run; in (0, 1): the fallback's held fraction (kernels.blf_errors)
+    quadratic: np.ndarray  # (3,) bool: the layers e1, e2, e3 with the quadratic V_i instead of the log barrier
 
 
 class CompositeView(NamedTuple):
@@ -186,7 +187,7 @@ def placeholder_law() -> tuple[BLFLaw, NominalView, NNView]:
     law = BLFLaw(lambda1=z, k1=z, k2=z, k3=z, lambda2=0.0, decay=0.0, k3dt=z, e1=z, alpha1=z, e2=z,
                  alpha1_dot=z, xi=z, s=z, X=np.zeros(2), v=z, tau_r=z, e3_state=z, e3=z, minv_e3=z, u=z,
                  f_hat=z, tau_d=z, anti_windup=False, xi_update=np.zeros(1), minv_tau=z, tau_c=z,
-                 rhs3=np.zeros((3, 1)), sol3=np.zeros((3, 1)), hold=0.0)
+                 rhs3=np.zeros((3, 1)), sol3=np.zeros((3, 1)), hold=0.0, quadratic=np.zeros(3, dtype=np.bool_))
     return law, NominalView(m=0, d=0, qpos=z, M=np.zeros((1, 1))), no_nn(1)
 
 

@@ -45,6 +45,14 @@ CASES = [
     ("panda_model_error", ["sim.t_end=1.5", "metrics.settle_time=0.5", "sensor.qd_noise=0.001",
                            "plant.payload.mass=0.5", "plant.payload.t_on=0.5",
                            "controller.approximator.composite={gain=800.0, bandwidth=100.0}"]),
+    # the barrier ablations (controllers/blf.py): all three quadratic where the log law breaks down
+    # (no breakdown: it leaves the box instead); e2 quadratic beside a log e1 held by the fallback;
+    # e3 quadratic on n = 2 (the unbounded linear e3 map), which breaks down on e2
+    ("paper_one_link", ["sim.t_end=5", "constraints.tau_d=2.0",
+                        'controller.barrier={e1="quadratic", e2="quadratic", e3="quadratic"}']),
+    ("paper_one_link", ["sim.t_end=5", "constraints.tau_d=2.0", 'controller.barrier.e2="quadratic"',
+                        'sim.on_breakdown="continue"']),
+    ("two_link_sine", ["sim.t_end=1.5", "metrics.settle_time=0.5", 'controller.barrier.e3="quadratic"']),
     # a run longer than one block of the loop (4096 steps), recorded every 7th step
     ("paper_one_link_corrected", ["sim.t_end=9.5", "output.record_every=7"]),
 ]
@@ -75,7 +83,7 @@ def test_engines_agree_bit_for_bit(name, overrides):
 
 def test_the_cases_cover_a_breach_a_divergence_and_long_runs():
     statuses = {_run(name, ov, "compiled").status for name, ov in CASES}
-    assert statuses == {"ok", "breakdown", "diverged"}
+    assert statuses == {"ok", "breakdown", "diverged", "violated"}
 
 
 def test_a_divergence_keeps_every_finite_row_and_stops_at_once():

@@ -31,6 +31,29 @@ rounds to exactly 1 (see ``kernels.blf_torque``).
 e1 and e2 are not controller states: if the plant carries them onto their barriers the law is
 undefined and :meth:`BLFController.compute` raises :class:`~blf_mujoco.errors.BarrierBreach`.
 
+Barrier ablations (``barrier = {e1 = "quadratic", ...}``, not in the paper; docs/ablation.md).
+Each layer's BLF, V1 of (4) (read as a log, docs/errata.md#e1), Lambda1 of (9) and Lambda2 of (16),
+
+    V_i = 1/2 log(k_i^2 / (k_i^2 - e_i^2))  =  e_i^2 / (2 k_i^2) + e_i^4 / (4 k_i^4) + ...
+
+may be replaced by its first term, the quadratic V_i = e_i^2 / (2 k_i^2): the barrier moved to
+infinity (k_i -> inf in the shape) with the curvature at e_i = 0, 1/k_i^2, kept, so the law's
+small-signal gains are the same. Its derivative is
+e_i e_i' / k_i^2 where the log's is e_i e_i' / D_i, D_i = k_i^2 - e_i^2, so the paper's Lyapunov
+steps go through with D_i = k_i^2 in every factor:
+
+    (5), (7):  V1' = sum -lambda1 e1^2 / D1 + e1 e2 / D1
+    (11):      xi = e2 / D2
+    (13):      s = xi / 2 - alpha1' + D2 e1 / D1   (its last term cancels e1 e2 / D1 in (14))
+    (18):      eta = e3 / D3
+    (19):      e3' = -lambda3 e3 - diag(D3) M^-1 xi   (cancels xi^T M^-1 e3 of (14) in (20))
+
+and (20) holds with the same D_i. A quadratic layer has no barrier: nothing keeps |e_i| < k_i,
+the law is defined for every e_i (no breakdown on that layer, nothing held by the fallback), and
+``barriers`` does not name it. For e3 the barrier map of the split becomes the exact solution of
+e3' = -k3^2 u: e3 <- e3 - k3^2 u dt (after the same exact decay). All three quadratic is plain
+backstepping with the gains of the BLF law at e = 0.
+
 Initialisation (docs/errata.md#e4): ``e3_init = "zero"`` gives e3(0) = 0, tau(0) = tau_r(0), as (19)
 implies; ``"tau_zero"`` gives tau(0) = 0, e3(0) = -tau_r(0), as the theorem assumes (which needs
 |tau_r(0)| < k3).
@@ -59,7 +82,7 @@ class BLFController(Controller):
     SIGNALS = ("e1", "e2", "e3", "alpha1", "xi", "tau_r", "f_hat", "minv_e3", "minv_tau")
 
     def __init__(self, n, dt, nominal, approximator, lambda1, lambda2, lambda3, k1, k2, k3, e3_init="zero",
-                 tau_d=None, anti_windup=False, breakdown_hold=0.99, on_breakdown="stop"):
+                 tau_d=None, anti_windup=False, breakdown_hold=0.99, on_breakdown="stop", barrier=None):
         self.n = n
         self.dt = float(dt)  # s
         self.nominal = nominal
@@ -75,6 +98,12 @@ class BLFController(Controller):
         self.breakdown_hold = float(breakdown_hold)
         #: "continue": the compiled law runs its fallback itself; "stop": a barrier reached stops the run
         self.on_breakdown = on_breakdown
+        #: the layers (e1, e2, e3) whose barrier is the quadratic V_i = e_i^2 / (2 k_i^2) (module docstring)
+        self.barrier = dict(BARRIER_DEFAULT if barrier is None else barrier)
+        if set(self.barrier) != set(LAYERS) or not set(self.barrier.values()) <= set(BARRIER_KINDS):
+            raise ConfigValueError("controller.barrier", f"expected {{e1, e2, e3}} each one of "
+                                   f"{', '.join(BARRIER_KINDS)}; got {self.barrier!r}")
+        self.quadratic = np.array([self.barrier[k] == "quadratic" for k in LAYERS], dtype=np.bool_)
         self.decay = float(np.exp(-self.lambda3 * self.dt))  # exact decay of e3 over one period
         self.k3dt = self.k3 * self.dt
         z = lambda: np.zeros(n)  # noqa: E731
@@ -101,12 +130,13 @@ class BLFController(Controller):
         self._tau0 = z()
         self.nn_time_ns = 0  # time spent in the approximator (Python engine), for its share of a step
         self.signals = dict(zip(self.SIGNALS, self.signal_table))
-        self.barriers = {"e1": self.k1, "e2": self.k2, "e3": self.k3}
+        # the barriers the law keeps (a quadratic layer has none)
+        self.barriers = {k: b for k, b in zip(LAYERS, (self.k1, self.k2, self.k3)) if self.barrier[k] == "log"}
 
     # ------------------------------------------------------------------ helpers
     def _errors(self, q, qd, ref: RefSample, hold: float = 0.0) -> None:
         code = kernels.blf_errors(q, qd, ref.yd, ref.yd_dot, ref.yd_ddot, self.lambda1, self.k1,
-                                  self.k2, hold, self.e1, self.alpha1, self.e2, self.alpha1_dot, self.xi,
+                                  self.k2, hold, self.quadratic, self.e1, self.alpha1, self.e2, self.alpha1_dot, self.xi,
                                   self.s, self.X)
         if code and hold == 0.0:  # the law is undefined here: record no value of another instant
             for signal in (self.f_hat, self.tau_r, self.e3, self.minv_e3, self.minv_tau):
@@ -118,7 +148,7 @@ class BLFController(Controller):
         kernels.blf_torque(nm.model._address, nm.data._address, nm.data.qpos, nm.M, q, self.e2,
                            self.s, self.f_hat, self.lambda2, self.v, self.tau_r, self.e3_state,
                            self.e3, tau, self.xi, self.minv_e3, self.u, self.k3, self.decay,
-                           self.k3dt, self.tau_d, self._tau_c, self.minv_tau, self._rhs3, self._sol3)
+                           self.k3dt, self.quadratic[2], self.tau_d, self._tau_c, self.minv_tau, self._rhs3, self._sol3)
 
     # ------------------------------------------------------------------ interface
     def reset(self, q, qd, ref: RefSample) -> None:
@@ -130,7 +160,7 @@ class BLFController(Controller):
         self.e3_state[:] = saved
         if self.e3_init == "tau_zero":  # tau(0) = 0
             np.negative(self.tau_r, out=self.e3_state)
-            bad = np.abs(self.e3_state) >= self.k3
+            bad = np.abs(self.e3_state) >= np.where(self.quadratic[2], np.inf, self.k3)
             if bad.any():
                 i = int(np.argmax(bad))
                 raise ConfigValueError(
@@ -184,7 +214,8 @@ class BLFController(Controller):
                           u=self.u, f_hat=self.f_hat, tau_d=self.tau_d, anti_windup=self.anti_windup,
                           xi_update=self.xi_update, minv_tau=self.minv_tau, tau_c=self._tau_c,
                           rhs3=self._rhs3, sol3=self._sol3,
-                          hold=self.breakdown_hold if self.on_breakdown == "continue" else 0.0)
+                          hold=self.breakdown_hold if self.on_breakdown == "continue" else 0.0,
+                          quadratic=self.quadratic)
         nom = views.NominalView(m=nm.model._address, d=nm.data._address, qpos=nm.data.qpos, M=nm.M)
         return law, nom, nn, self.signal_table
 
@@ -202,6 +233,21 @@ def breach_from_code(code: int, c: BLFController, value: float | None = None) ->
                          m.joint(int(m.dof_jntid[i])).name)
 
 
+#: The three layers of the law, and what each one's Lyapunov function may be (module docstring).
+LAYERS = ("e1", "e2", "e3")
+BARRIER_KINDS = ("log", "quadratic")
+BARRIER_DEFAULT = {"e1": "log", "e2": "log", "e3": "log"}
+
+
+class BarrierParams(StrictModel):
+    """``[controller.barrier]``: each layer's Lyapunov function, the paper's log barrier (default)
+    or the quadratic e_i^2 / (2 k_i^2) (an ablation: no barrier on that layer)."""
+
+    e1: Literal["log", "quadratic"] = "log"  # V1 of (4)
+    e2: Literal["log", "quadratic"] = "log"  # Lambda1 of (9)
+    e3: Literal["log", "quadratic"] = "log"  # Lambda2 of (16)
+
+
 class BLFParams(StrictModel):
     kind: Literal["blf"] = "blf"
     lambda1: PosPerJoint  # 1/s, (6)
@@ -217,6 +263,8 @@ class BLFParams(StrictModel):
     #: not in the paper: where a barrier is reached and the run goes on (sim.on_breakdown =
     #: "continue"), the barrier terms are evaluated at this fraction of their barrier (docs/errata.md#e8)
     breakdown_hold: float = Field(default=0.99, gt=0, lt=1)
+    #: not in the paper: a layer's log barrier replaced by the quadratic (the barrier ablations)
+    barrier: BarrierParams = Field(default_factory=BarrierParams)
     approximator: ApproximatorTable = Field(default_factory=lambda: {"kind": "none"})
 
 
@@ -225,7 +273,8 @@ def build_blf(p: BLFParams, ctx: ControllerContext) -> BLFController:
     approx = build_approximator(p.approximator, ctx)
     return BLFController(ctx.n, ctx.dt, ctx.nominal, approx, p.lambda1, p.lambda2, p.lambda3,
                          p.k1, p.k2, p.k3, p.e3_init, tau_d=ctx.tau_d, anti_windup=p.anti_windup,
-                         breakdown_hold=p.breakdown_hold, on_breakdown=ctx.on_breakdown)
+                         breakdown_hold=p.breakdown_hold, on_breakdown=ctx.on_breakdown,
+                         barrier=p.barrier.model_dump())
 
 
 def build_approximator(table: ApproximatorTable, ctx: ControllerContext):
