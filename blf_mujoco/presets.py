@@ -21,6 +21,9 @@ Presets (documented in docs/compare.md):
     blf_rbf      the same gains with a Gaussian RBF network (He, Chen & Yin 2016): on the LWNN's grid,
                  or allocated online (width mu/2) where the LWNN is, with its learning rate and
                  projection bound where the scenario has them
+    blf_quadratic, blf_no_e1_barrier, blf_no_e2_barrier, blf_no_torque_barrier
+                 blf_lwnn with every, the e1, the e2 or the e3 barrier replaced by the quadratic
+                 e^2 / (2 k^2) (the barrier ablations, docs/ablation.md)
     pd           PD, kp = M_ii(q0) w^2, kd = 2 zeta M_ii(q0) w (nominal M; w = 5 rad/s, zeta = 1)
     pd_gravity   the same PD plus the nominal model's gravity G(q)
     ctc          computed torque with the nominal model, kp = w^2, kd = 2 zeta w
@@ -245,6 +248,38 @@ register_preset("blf_composite", f"blf_lwnn with composite adaptation (gain {COM
 register_preset("blf_none", "BLF (the scenario's gains) with f_hat = 0: no learning (ablation)")(_blf("blf_none"))
 register_preset("blf_rbf", "BLF (the scenario's gains) with a Gaussian RBF network (grid, or online like the "
                            "LWNN)")(_blf("blf_rbf"))
+
+
+# ------------------------------------------------------------------------------ barrier ablations
+# blf_lwnn with one or every layer's log barrier replaced by the quadratic V_i = e_i^2 / (2 k_i^2)
+# (controllers/blf.py, "Barrier ablations"; docs/ablation.md): D_i = k_i^2 - e_i^2 becomes k_i^2 in
+# (11), (13), (19), with the same gains at e = 0.
+#: Each barrier-ablation preset: the layers it makes quadratic, and what it is.
+BARRIER_ABLATIONS = {
+    "blf_quadratic": (("e1", "e2", "e3"), "blf_lwnn with every barrier quadratic: plain backstepping with the "
+                                          "same small-signal gains (ablation, docs/ablation.md)"),
+    "blf_no_e1_barrier": (("e1",), "blf_lwnn with the position-error barrier V1 quadratic (ablation, "
+                                   "docs/ablation.md)"),
+    "blf_no_e2_barrier": (("e2",), "blf_lwnn with the velocity-error barrier Lambda1 quadratic (ablation, "
+                                   "docs/ablation.md)"),
+    "blf_no_torque_barrier": (("e3",), "blf_lwnn with the torque-error barrier Lambda2 quadratic, k3 -> inf "
+                                       "(ablation, docs/ablation.md)"),
+}
+
+
+def _barrier_ablation(name: str):
+    layers = BARRIER_ABLATIONS[name][0]
+
+    def build(scn, res) -> dict:
+        table = _blf("blf_lwnn")(scn, res)
+        table["barrier"] = {**(table.get("barrier") or {}), **{k: "quadratic" for k in layers}}
+        return table
+
+    return build
+
+
+for _name, (_layers, _text) in BARRIER_ABLATIONS.items():
+    register_preset(_name, _text)(_barrier_ablation(_name))
 
 
 # ------------------------------------------------------------------------------ the one rule

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS
 
-from blf_mujoco import metrics, runner, scenario
+from blf_mujoco import metrics, presets, runner, scenario
 
 SHORT = ["sim.t_end=0.6", "metrics.settle_time=0.3"]
 
@@ -109,3 +109,31 @@ def test_every_scenario_documents_itself(path):
     scn = scenario.load(path)
     assert scn.cfg.scenario.description
     assert path.stem == scn.cfg.scenario.name
+
+
+# ------------------------------------------------------------------ the barrier-ablation presets
+@pytest.mark.parametrize("preset", sorted(presets.BARRIER_ABLATIONS))
+@pytest.mark.parametrize("arm", ["paper_one_link", "two_link_sine"])
+def test_barrier_ablation_presets_meet_the_contract(tmp_path, preset, arm):
+    """Each barrier ablation (docs/ablation.md) is blf_lwnn with its layers quadratic: it runs the
+    short horizon inside the box, names only the barriers it keeps, and its resolved scenario.toml
+    reruns to the same metrics."""
+    base = scenario.load(arm, SHORT)
+    table, _ = presets.controller_table(preset, base, scenario.resolve(base), {}, "compare")
+    ref, _ = presets.controller_table("blf_lwnn", base, scenario.resolve(base), {}, "compare")
+    layers = presets.BARRIER_ABLATIONS[preset][0]
+    assert table["barrier"] == {k: ("quadratic" if k in layers else "log") for k in ("e1", "e2", "e3")}
+    assert {k: v for k, v in table.items() if k != "barrier"} == {k: v for k, v in ref.items() if k != "barrier"}
+    d = base.to_dict()
+    d["controller"] = table
+    scn = scenario.from_dict(d, f"{arm} [{preset}]")
+    out = tmp_path / "run"
+    res, result = runner.run_scenario(scn, out)
+    assert {p.name for p in out.iterdir()} == RUN_FILES
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "ok" and m["steps"] == res.steps, m["stop_reason"]
+    assert set(m.get("barrier_violations", {})) == {"e1", "e2", "e3"} - set(layers)  # none: no key
+    again = scenario.load(out / "scenario.toml")
+    assert again.controller.barrier.model_dump() == table["barrier"]
+    m2 = json.loads(json.dumps(metrics.jsonable(runner.run_scenario(again, None)[1].metrics)))
+    assert {k: v for k, v in m2.items() if k not in TIMING} == {k: v for k, v in m.items() if k not in TIMING}
