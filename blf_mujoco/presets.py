@@ -23,7 +23,7 @@ Presets (documented in docs/compare.md):
                  projection bound where the scenario has them
     blf_quadratic, blf_no_e1_barrier, blf_no_e2_barrier, blf_no_torque_barrier
                  blf_lwnn with every, the e1, the e2 or the e3 barrier replaced by the quadratic
-                 e^2 / (2 k^2) (the barrier ablations, docs/ablation.md)
+                 e^2 / (2 k^2) (the barrier ablations, docs/compare.md#barrier-ablations)
     pd           PD, kp = M_ii(q0) w^2, kd = 2 zeta M_ii(q0) w (nominal M; w = 5 rad/s, zeta = 1)
     pd_gravity   the same PD plus the nominal model's gravity G(q)
     ctc          computed torque with the nominal model, kp = w^2, kd = 2 zeta w
@@ -252,18 +252,19 @@ register_preset("blf_rbf", "BLF (the scenario's gains) with a Gaussian RBF netwo
 
 # ------------------------------------------------------------------------------ barrier ablations
 # blf_lwnn with one or every layer's log barrier replaced by the quadratic V_i = e_i^2 / (2 k_i^2)
-# (controllers/blf.py, "Barrier ablations"; docs/ablation.md): D_i = k_i^2 - e_i^2 becomes k_i^2 in
-# (11), (13), (19), with the same gains at e = 0.
+# (controllers/blf.py, "Barrier ablations"; docs/compare.md#barrier-ablations): D_i = k_i^2 - e_i^2
+# becomes k_i^2 in (11), (13), (19), with the same gains at e = 0. (Other ablation presets, of the
+# learning update, are registered apart.)
 #: Each barrier-ablation preset: the layers it makes quadratic, and what it is.
 BARRIER_ABLATIONS = {
     "blf_quadratic": (("e1", "e2", "e3"), "blf_lwnn with every barrier quadratic: plain backstepping with the "
-                                          "same small-signal gains (ablation, docs/ablation.md)"),
+                                          "same small-signal gains (ablation, docs/compare.md#barrier-ablations)"),
     "blf_no_e1_barrier": (("e1",), "blf_lwnn with the position-error barrier V1 quadratic (ablation, "
-                                   "docs/ablation.md)"),
+                                   "docs/compare.md#barrier-ablations)"),
     "blf_no_e2_barrier": (("e2",), "blf_lwnn with the velocity-error barrier Lambda1 quadratic (ablation, "
-                                   "docs/ablation.md)"),
+                                   "docs/compare.md#barrier-ablations)"),
     "blf_no_torque_barrier": (("e3",), "blf_lwnn with the torque-error barrier Lambda2 quadratic, k3 -> inf "
-                                       "(ablation, docs/ablation.md)"),
+                                       "(ablation, docs/compare.md#barrier-ablations)"),
 }
 
 

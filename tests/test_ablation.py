@@ -1,4 +1,4 @@
-"""The barrier ablations of the BLF law (controllers/blf.py, "Barrier ablations"; docs/ablation.md):
+"""The barrier ablations of the BLF law (controllers/blf.py, "Barrier ablations"; docs/compare.md#barrier-ablations):
 a quadratic layer is the log layer's first-order expansion near e = 0, never breaks down, and its
 e3 map is the exact linear one; the ablation table of a benchmark suite (``[benchmark.ablation]``)."""
 
@@ -125,3 +125,125 @@ def test_a_bad_barrier_is_an_error():
         _controller({"e1": "log", "e2": "cubic", "e3": "log"})
     with pytest.raises(ConfigValueError, match="controller.barrier"):
         _controller({"e1": "log"})
+
+
+# ------------------------------------------------------------------ the ablation table of a suite
+TINY = '''[benchmark]
+name = "tiny_ablation"
+arms = ["paper_one_link"]
+controllers = ["blf_lwnn", "blf_quadratic", "blf_no_torque_barrier"]
+seeds = 2
+set = ["sim.t_end=2", "metrics.settle_time=1"]
+[benchmark.ablation]
+description = "A tiny ablation."
+controllers = ["blf_quadratic", "blf_no_torque_barrier"]
+[benchmark.conditions.model_error]
+set = ["nominal.mass_scale=0.8", "plant.random.mass_scale=[0.9, 1.1]"]
+[benchmark.conditions.tight]
+set = ["constraints.tau_d=2.0"]
+'''
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    from blf_mujoco import benchmark
+
+    root = tmp_path_factory.mktemp("ablation")
+    suite = root / "tiny.toml"
+    suite.write_text(TINY)
+    docs = root / "docs" / "ablation.md"
+    s = benchmark.run_benchmark(suite, root / "out", workers=2, progress=False, docs=docs,
+                                command="blf-mujoco benchmark tiny.toml --docs docs/ablation.md")
+    import csv
+
+    with open(root / "out" / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return s, root, docs, rows
+
+
+def test_the_ablation_table_contrasts_each_row_with_the_reference(tiny):
+    from blf_mujoco import stats
+
+    s, root, _, rows = tiny
+    abl = s["ablation"]
+    assert [(c["condition"], c["controller"]) for c in abl] == [
+        (cond, ctrl) for cond in ("model_error", "tight") for ctrl in ("blf_lwnn", "blf_quadratic", "blf_no_torque_barrier")]
+    assert (root / "out" / "ablation.csv").is_file()
+    for c in abl:
+        mine = sorted((r for r in rows if r["condition"] == c["condition"] and r["controller"] == c["controller"]),
+                      key=lambda r: int(r["seed"]))
+        assert c["valid"] == len(mine) == (2 if c["condition"] == "model_error" else 1)
+        # each event and figure is recomputed here from results.csv
+        assert c["violated_q"] == sum(int(r["violations_q"]) > 0 for r in mine)
+        assert c["violated_qd"] == sum(int(r["violations_qd"]) > 0 for r in mine)
+        assert c["breakdown"] == sum(r["breakdown_time"] != "" for r in mine)
+        assert c["rms_e1_settled_median"] == pytest.approx(float(np.median([float(r["rms_e1_settled"]) for r in mine])),
+                                                           rel=1e-5)
+        assert c["tau_demand_median"] == pytest.approx(float(np.median([int(r["tau_demand_steps"]) for r in mine])))
+        if c["controller"] == "blf_lwnn":
+            assert c["pairs"] == 0 and c["breakdown_p"] is None
+            continue
+        ref = sorted((r for r in rows if r["condition"] == c["condition"] and r["controller"] == "blf_lwnn"),
+                     key=lambda r: int(r["seed"]))
+        assert c["pairs"] == len(ref)
+        a, b = [r["breakdown_time"] != "" for r in mine], [r["breakdown_time"] != "" for r in ref]
+        assert (c["breakdown_only_this"], c["breakdown_only_reference"], c["breakdown_p"]) == stats.mcnemar(a, b)
+        d, _ = stats.wilcoxon([float(r["rms_e1_settled"]) for r in mine], [float(r["rms_e1_settled"]) for r in ref])
+        assert c["rms_e1_settled_delta"] == pytest.approx(d, rel=1e-5)
+    # the law with quadratic barriers never breaks down; the paper's law does under the tight bound
+    tight = {c["controller"]: c for c in abl if c["condition"] == "tight"}
+    assert tight["blf_quadratic"]["breakdown"] == 0 and tight["blf_lwnn"]["breakdown"] == 1
+    assert tight["blf_quadratic"]["breakdown_only_reference"] == 1
+
+
+def test_the_page_has_the_ablation_section(tiny):
+    s, root, docs, _ = tiny
+    page = docs.read_text()
+    for text in ("## Ablation: `blf_quadratic`, `blf_no_torque_barrier` against `blf_lwnn`", "A tiny ablation.",
+                 "### `model_error` on `paper_one_link`", "### `tight` on `paper_one_link`",
+                 "| controller | runs | q violated | q' violated | breakdown | torque-demand steps | settled rms e1 (rad) |",
+                 "| `blf_lwnn` (reference) | 2 |", "### What each change does, against `blf_lwnn`"):
+        assert text in page, text
+    assert page.index("## Ablation") < page.index("## Failures per arm")
+    assert (root / "out" / "benchmark.md").read_text().count("## Ablation") == 1
+    row = next(x for x in page.splitlines() if x.startswith("| `blf_quadratic` | 1 |"))  # the tight condition
+    assert "0/1 (0-98 %); +0 / -1, p 1" in row  # breakdown: only the reference broke down
+
+
+BAD_ABLATION = [
+    ('[benchmark.ablation]\ncontrollers = ["blf_none"]\nbogus = 1\n', "benchmark.ablation.bogus"),
+    ('[benchmark.ablation]\ncontrollers = []\n', "benchmark.ablation.controllers"),
+    ('[benchmark.ablation]\ncontrollers = ["blf_quadratic"]\n', "benchmark.ablation.controllers[0]"),
+    ('[benchmark.ablation]\ncontrollers = ["blf_lwnn"]\n', "benchmark.ablation.controllers[0]"),
+    ('[benchmark.ablation]\ncontrollers = ["blf_none", "blf_none"]\n', "benchmark.ablation.controllers[1]"),
+    ('[benchmark.ablation]\ncontrollers = ["blf_none"]\nconditions = ["nope"]\n', "benchmark.ablation.conditions[0]"),
+]
+
+
+@pytest.mark.parametrize("table,key", BAD_ABLATION, ids=[k for _, k in BAD_ABLATION])
+def test_a_bad_ablation_table_is_one_error_naming_its_key(tmp_path, table, key):
+    from blf_mujoco import benchmark
+    from blf_mujoco.errors import ScenarioError
+
+    f = tmp_path / "s.toml"
+    f.write_text('[benchmark]\nname = "x"\narms = ["paper_one_link"]\ncontrollers = ["blf_lwnn", "blf_none"]\n'
+                 + table + '[benchmark.conditions.nominal]\nset = []\n')
+    with pytest.raises(ScenarioError) as exc:
+        benchmark.load(f)
+    assert exc.value.key == key and "\n" not in str(exc.value)
+    f.write_text('[benchmark]\nname = "x"\narms = ["paper_one_link"]\ncontrollers = ["pd", "blf_none"]\n'
+                 '[benchmark.ablation]\ncontrollers = ["blf_none"]\n[benchmark.conditions.nominal]\nset = []\n')
+    with pytest.raises(ScenarioError, match="benchmark.reference"):  # blf_lwnn, the default, is not in the suite
+        benchmark.load(f)
+
+
+def test_the_ablation_suite_validates():
+    from pathlib import Path
+
+    from blf_mujoco import benchmark, presets
+
+    cfg, _, arms = benchmark.load(Path(__file__).parent.parent / "scenarios" / "benchmarks" / "ablation.toml")
+    assert list(arms) == ["paper_one_link", "two_link_sine", "panda_sine"]
+    assert set(presets.BARRIER_ABLATIONS) <= set(cfg.ablation.controllers) and cfg.reference == "blf_lwnn"
+    assert list(cfg.conditions) == ["model_error", "position", "speed", "torque", "infeasible"]
+    assert cfg.ablation_conditions() == list(cfg.conditions) and cfg.set == ["sim.t_end=8", "metrics.settle_time=3"]

@@ -115,7 +115,7 @@ def test_every_scenario_documents_itself(path):
 @pytest.mark.parametrize("preset", sorted(presets.BARRIER_ABLATIONS))
 @pytest.mark.parametrize("arm", ["paper_one_link", "two_link_sine"])
 def test_barrier_ablation_presets_meet_the_contract(tmp_path, preset, arm):
-    """Each barrier ablation (docs/ablation.md) is blf_lwnn with its layers quadratic: it runs the
+    """Each barrier ablation (docs/compare.md#barrier-ablations) is blf_lwnn with its layers quadratic: it runs the
     short horizon inside the box, names only the barriers it keeps, and its resolved scenario.toml
     reruns to the same metrics."""
     base = scenario.load(arm, SHORT)

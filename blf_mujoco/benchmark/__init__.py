@@ -20,6 +20,8 @@ A suite file (TOML; shipped ones in ``scenarios/benchmarks/``, found by name: ``
     kp = 50.0
     [benchmark.conditions.random_init]
     set = ['initial.random="around_reference"', "initial.spread_q=0.1"]
+    [benchmark.ablation]                           # optional: these rows against the reference, on
+    controllers = ["pd"]                           # violations, breakdowns, torque demand and tracking apart
     [benchmark.conditions.position]
     bind = "position"                              # the reference brought to level x b1 (binding.py)
     level = 0.97
@@ -46,12 +48,14 @@ The rules that make the comparison fair (docs/benchmark.md):
 The runs go through :mod:`blf_mujoco.batch` (the folder, its lock, resume by fingerprint, local or
 Dask executors). Outputs in DIR (default ``runs/benchmarks/<name>``): ``results.csv`` (one row per
 run, with ``arm``, ``condition``, ``seed``, ``controller``), ``cells.csv`` (one row per condition,
-arm and controller), ``summary.json``, ``benchmark.md`` and ``figures/``; ``--docs PAGE`` writes the
+arm and controller), ``ablation.csv`` (with ``[benchmark.ablation]``: one row per ablation condition, arm
+and controller, :mod:`~blf_mujoco.benchmark.ablation`), ``summary.json``, ``benchmark.md`` and ``figures/``; ``--docs PAGE`` writes the
 page there too (its figures beside it, in ``PAGE_figures/``).
 
 The package: :mod:`~blf_mujoco.benchmark.suite` (the suite format and its validation),
 :mod:`~blf_mujoco.benchmark.runs` (cells, pairing, running, the subcommand),
-:mod:`~blf_mujoco.benchmark.tables` (tables and statistics), :mod:`~blf_mujoco.benchmark.page`
+:mod:`~blf_mujoco.benchmark.tables` (tables and statistics), :mod:`~blf_mujoco.benchmark.ablation` (the
+ablation table), :mod:`~blf_mujoco.benchmark.page`
 (the Markdown page) and :mod:`~blf_mujoco.benchmark.plots` (figures).
 """
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from blf_mujoco import stats
+from blf_mujoco.benchmark import ablation
 from blf_mujoco.benchmark.suite import DEFAULT_LEVEL, SUITE_FORMAT, BenchmarkCfg
 from blf_mujoco.benchmark.tables import _f
 
@@ -89,6 +90,7 @@ def markdown(cfg: BenchmarkCfg, spath: Path, summary: dict, command: str, cells:
         "",
     ]
     lines = [x for x in lines if x != "" or True]
+    lines += ablation.section(cfg, summary.get("ablation") or [])  # [benchmark.ablation], if any
     # ---------------------------------------------------------------- headline per arm
     lines += ["## Failures per arm", ""]
     for arm in cfg.arms:

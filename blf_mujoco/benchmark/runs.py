@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from blf_mujoco import batch, outputs, presets, sweep
+from blf_mujoco.benchmark.ablation import ablation_table
 from blf_mujoco.benchmark.page import markdown
 from blf_mujoco.benchmark.plots import _figures
 from blf_mujoco.benchmark.suite import DEFAULT_LEVEL, BenchmarkCfg, Cell, load, shipped_suites
@@ -207,10 +208,14 @@ def run_benchmark(path: str | Path, out: Path | None = None, executor: str = "lo
     c = b.counts
     table = cell_table(rows, cfg, cells)
     _write_cells(table, out / "cells.csv")
+    abl = ablation_table(rows, cfg)
+    if abl:
+        _write_cells(abl, out / "ablation.csv")
     wall = time.perf_counter() - t0
     summary = {"name": cfg.name, "suite": str(spath), "runs": len(rows), "resumed": c.resumed, "ran": c.ran,
                "stale": c.stale, "stale_reasons": dict(c.stale_reasons), "wall_s": wall,
                "workers": ex.workers if executor == "local" else None, "cells": table,
+               **({"ablation": abl} if abl else {}),
                "conditions": [{"condition": x.condition, "arm": x.arm, "random": x.random, "seeds": len(x.seeds),
                                "activity": x.activity} for x in cells]}
     outputs.write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")

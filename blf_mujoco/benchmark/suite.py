@@ -28,6 +28,15 @@ class ConditionCfg(StrictModel):
     level: float | None = Field(default=None, gt=0, le=2)  # of the bound (default: DEFAULT_LEVEL)
 
 
+class AblationCfg(StrictModel):
+    """``[benchmark.ablation]``: the rows the page contrasts with ``benchmark.reference``, on the
+    failure kinds apart and the tracking (:mod:`blf_mujoco.benchmark.ablation`)."""
+
+    description: str = ""
+    controllers: list[str] = Field(min_length=1)  # each one of benchmark.controllers, not the reference
+    conditions: list[str] = Field(default_factory=list)  # of benchmark.conditions; [] = every one
+
+
 class BenchmarkCfg(StrictModel):
     name: SafeName
     description: str = ""
@@ -39,6 +48,13 @@ class BenchmarkCfg(StrictModel):
     set: list[str] = Field(default_factory=list)
     arm_set: dict[str, list[str]] = Field(default_factory=dict)
     compare: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    ablation: AblationCfg | None = None
+
+    def ablation_conditions(self) -> list[str]:
+        """The conditions of the ablation table (none without one)."""
+        if self.ablation is None:
+            return []
+        return list(self.ablation.conditions) or list(self.conditions)
 
 
 class BenchmarkFile(StrictModel):
@@ -117,7 +133,28 @@ def load(path: str | Path) -> tuple[BenchmarkCfg, Path, dict[str, Path]]:
         raise ScenarioError(source, "benchmark.controllers", "a controller appears twice")
     if cfg.reference not in cfg.controllers and "reference" in table.get("benchmark", {}):
         raise ScenarioError(source, "benchmark.reference", f"{cfg.reference!r} is not one of benchmark.controllers")
+    if cfg.ablation is not None:
+        _check_ablation(cfg, source)
     return cfg, path, arms
+
+
+def _check_ablation(cfg: BenchmarkCfg, source: str) -> None:
+    """``[benchmark.ablation]`` names controllers and conditions of the suite, each once, and the
+    reference it contrasts them with is a controller of the suite."""
+    if cfg.reference not in cfg.controllers:
+        raise ScenarioError(source, "benchmark.ablation", f"contrasts its controllers with benchmark.reference = "
+                                                          f"{cfg.reference!r}, which is not one of benchmark.controllers")
+    for key, names, known in (("controllers", cfg.ablation.controllers, cfg.controllers),
+                              ("conditions", cfg.ablation.conditions, list(cfg.conditions))):
+        for i, name in enumerate(names):
+            if name not in known:
+                raise ScenarioError(source, f"benchmark.ablation.{key}[{i}]", f"{name!r} is not one of "
+                                    f"benchmark.{key} ({', '.join(known)})")
+            if name in names[:i]:
+                raise ScenarioError(source, f"benchmark.ablation.{key}[{i}]", f"{name!r} appears twice")
+            if key == "controllers" and name == cfg.reference:
+                raise ScenarioError(source, f"benchmark.ablation.{key}[{i}]", f"{name!r} is the reference it is "
+                                    f"contrasted with")
 
 
 

@@ -31,7 +31,7 @@ rounds to exactly 1 (see ``kernels.blf_torque``).
 e1 and e2 are not controller states: if the plant carries them onto their barriers the law is
 undefined and :meth:`BLFController.compute` raises :class:`~blf_mujoco.errors.BarrierBreach`.
 
-Barrier ablations (``barrier = {e1 = "quadratic", ...}``, not in the paper; docs/ablation.md).
+Barrier ablations (``barrier = {e1 = "quadratic", ...}``, not in the paper; docs/compare.md#barrier-ablations).
 Each layer's BLF, V1 of (4) (read as a log, docs/errata.md#e1), Lambda1 of (9) and Lambda2 of (16),
 
     V_i = 1/2 log(k_i^2 / (k_i^2 - e_i^2))  =  e_i^2 / (2 k_i^2) + e_i^4 / (4 k_i^4) + ...
