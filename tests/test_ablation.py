@@ -207,7 +207,10 @@ def test_the_page_has_the_ablation_section(tiny):
     assert page.index("## Ablation") < page.index("## Failures per arm")
     assert (root / "out" / "benchmark.md").read_text().count("## Ablation") == 1
     row = next(x for x in page.splitlines() if x.startswith("| `blf_quadratic` | 1 |"))  # the tight condition
-    assert "0/1 (0-98 %); +0 / -1, p 1" in row  # breakdown: only the reference broke down
+    assert "| no; +0 / -1, p 1 |" in row  # breakdown: only the reference broke down
+    assert "| yes |" in row  # q violated, as the reference: no discordant pair shown
+    two = next(x for x in page.splitlines() if x.startswith("| `blf_quadratic` | 2 |"))  # model_error, 2 seeds
+    assert "0/2 (0-84 %)" in two
 
 
 BAD_ABLATION = [

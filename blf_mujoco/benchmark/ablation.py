@@ -114,26 +114,35 @@ def _sig(c: dict, key: str) -> bool:
 
 
 def _event(c: dict, key: str, ref: bool) -> str:
+    """k/N (interval), or yes/no for a single run; then, against the reference, the discordant
+    pairs (only where there are some) and p."""
     if not c["valid"]:
         return "-"
-    text = stats.percent((c[f"{key}_rate"], c[f"{key}_low"], c[f"{key}_high"]), c[key], c["valid"])
-    if ref or c[f"{key}_only_this"] is None:
+    if c["valid"] == 1:
+        text = "yes" if c[key] else "no"
+    else:
+        text = stats.percent((c[f"{key}_rate"], c[f"{key}_low"], c[f"{key}_high"]), c[key], c["valid"])
+    a, b = c[f"{key}_only_this"], c[f"{key}_only_reference"]
+    if ref or a is None or a + b == 0:
         return text
     p = c.get(f"{key}_p_holm")
-    return (text + f"; +{c[f'{key}_only_this']} / -{c[f'{key}_only_reference']}" + (f", p {p:.2g}" if p is not None else "")
-            + (" **" + ("more" if c[f"{key}_only_this"] > c[f"{key}_only_reference"] else "less") + "**"
-               if _sig(c, key) else ""))
+    return (text + f"; +{a} / -{b}" + (f", p {p:.2g}" if p is not None else "")
+            + (" **" + ("more" if a > b else "less") + "**" if _sig(c, key) else ""))
 
 
 def _figure(c: dict, key: str, ref: bool) -> str:
+    """The median (interval; the value alone for a single run); then, against the reference, the
+    median paired difference (where not 0) and p."""
     if c[f"{key}_median"] is None:
         return "-"
-    text = f"{_f(c[f'{key}_median'], '{:.4g}')} ({_f(c[f'{key}_low'], '{:.4g}')}-{_f(c[f'{key}_high'], '{:.4g}')})"
-    if ref or c[f"{key}_delta"] is None:
+    text = _f(c[f"{key}_median"], "{:.4g}")
+    if c["valid"] > 1:
+        text += f" ({_f(c[f'{key}_low'], '{:.4g}')}-{_f(c[f'{key}_high'], '{:.4g}')})"
+    d, p = c[f"{key}_delta"], c.get(f"{key}_p_holm")
+    if ref or d is None or (d == 0 and p is None):
         return text
-    p = c.get(f"{key}_p_holm")
-    return (text + f"; {_f(c[f'{key}_delta'], '{:+.3g}')}" + (f", p {p:.2g}" if p is not None else "")
-            + (" **" + ("more" if c[f"{key}_delta"] > 0 else "less") + "**" if _sig(c, key) else ""))
+    return (text + f"; {d:+.3g}" + (f", p {p:.2g}" if p is not None else "")
+            + (" **" + ("more" if d > 0 else "less") + "**" if _sig(c, key) else ""))
 
 
 def section(cfg: BenchmarkCfg, table: list[dict]) -> list[str]:
@@ -150,11 +159,13 @@ def section(cfg: BenchmarkCfg, table: list[dict]) -> list[str]:
         "step (each apart); **breakdown**, the law was undefined at some step (a barrier reached; the run goes on",
         "under its fallback); **torque-demand steps**, steps x joints whose command was beyond tau_d (the motor",
         "clamps it); **settled rms e1**, the mean over joints of the rms tracking error after `metrics.settle_time`.",
-        "Events: k/N (Clopper-Pearson 95 %); figures: the median over seeds (bootstrap 95 %). Each row against",
-        f"`{ref}` on the same seeds: for an event, `+a / -b` are the pairs where only this one / only `{ref}` had",
-        "it, p of the exact McNemar test (none without such pairs); for a figure, the median paired difference (this minus the reference),",
-        "p of the Wilcoxon signed-rank test; p Holm-adjusted over the ablation's controllers within each",
-        f"condition, arm and measure; **more** / **less**: significant at {stats.ALPHA:g}.",
+        "Events: k/N (Clopper-Pearson 95 %), yes/no for a single run; figures: the median over seeds (bootstrap",
+        f"95 %), the value for a single run. Each row against `{ref}` on the same seeds: for an event, `+a / -b`",
+        f"are the pairs where only this one / only `{ref}` had it (where there are some), p of the exact McNemar",
+        "test; for a figure, the median paired difference (this minus the reference; where not 0), p of the",
+        "Wilcoxon signed-rank test; p Holm-adjusted over the ablation's controllers within each condition, arm",
+        f"and measure; **more** / **less**: significant at {stats.ALPHA:g}. A deterministic condition runs once: its",
+        "rows are single runs, without a test.",
         "Source: `blf_mujoco/benchmark/ablation.py`; every figure is in the run folder's `ablation.csv`.", ""]
     get = {(c["condition"], c["arm"], c["controller"]): c for c in table}
     head = "| controller | runs | " + " | ".join(h for _, h, _ in EVENTS) + " | " + " | ".join(h for _, h, _ in FIGURES) + " |"

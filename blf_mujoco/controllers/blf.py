@@ -104,6 +104,7 @@ class BLFController(Controller):
             raise ConfigValueError("controller.barrier", f"expected {{e1, e2, e3}} each one of "
                                    f"{', '.join(BARRIER_KINDS)}; got {self.barrier!r}")
         self.quadratic = np.array([self.barrier[k] == "quadratic" for k in LAYERS], dtype=np.bool_)
+        self._quad3 = bool(self.quadratic[2])  # the e3 layer's flag, read once (no per-step indexing)
         self.decay = float(np.exp(-self.lambda3 * self.dt))  # exact decay of e3 over one period
         self.k3dt = self.k3 * self.dt
         z = lambda: np.zeros(n)  # noqa: E731
@@ -148,7 +149,7 @@ class BLFController(Controller):
         kernels.blf_torque(nm.model._address, nm.data._address, nm.data.qpos, nm.M, q, self.e2,
                            self.s, self.f_hat, self.lambda2, self.v, self.tau_r, self.e3_state,
                            self.e3, tau, self.xi, self.minv_e3, self.u, self.k3, self.decay,
-                           self.k3dt, self.quadratic[2], self.tau_d, self._tau_c, self.minv_tau, self._rhs3, self._sol3)
+                           self.k3dt, self._quad3, self.tau_d, self._tau_c, self.minv_tau, self._rhs3, self._sol3)
 
     # ------------------------------------------------------------------ interface
     def reset(self, q, qd, ref: RefSample) -> None:
