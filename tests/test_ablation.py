@@ -244,9 +244,10 @@ def test_the_ablation_suite_validates():
     from pathlib import Path
 
     from blf_mujoco import benchmark, presets
+    from blf_mujoco.benchmark.ablation import ablation_conditions
 
     cfg, _, arms = benchmark.load(Path(__file__).parent.parent / "scenarios" / "benchmarks" / "ablation.toml")
     assert list(arms) == ["paper_one_link", "two_link_sine", "panda_sine"]
     assert set(presets.BARRIER_ABLATIONS) <= set(cfg.ablation.controllers) and cfg.reference == "blf_lwnn"
     assert list(cfg.conditions) == ["model_error", "position", "speed", "torque", "infeasible"]
-    assert cfg.ablation_conditions() == list(cfg.conditions) and cfg.set == ["sim.t_end=8", "metrics.settle_time=3"]
+    assert ablation_conditions(cfg) == list(cfg.conditions) and cfg.set == ["sim.t_end=8", "metrics.settle_time=3"]

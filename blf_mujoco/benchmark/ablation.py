@@ -47,6 +47,13 @@ _WORDS = {"violated_q": ("leaves the position box more often", "leaves the posit
           "rms_e1_settled": ("tracks worse after settling", "tracks better after settling")}
 
 
+def ablation_conditions(cfg: BenchmarkCfg) -> list[str]:
+    """The conditions of the ablation table: ``ablation.conditions``, or every one ([] without a table)."""
+    if cfg.ablation is None:
+        return []
+    return list(cfg.ablation.conditions) or list(cfg.conditions)
+
+
 def _valid(rs: list[dict]) -> list[dict]:
     return [r for r in rs if r["status"] not in batch.NO_METRICS]
 
@@ -95,7 +102,7 @@ def ablation_table(rows: list[dict], cfg: BenchmarkCfg) -> list[dict]:
     for r in rows:
         by[(r["condition"], r["arm"], r["controller"])].append(r)
     out = []
-    for cname in cfg.ablation_conditions():
+    for cname in ablation_conditions(cfg):
         for arm in cfg.arms:
             ref = by.get((cname, arm, cfg.reference), [])
             out.append({"condition": cname, "arm": arm, "controller": cfg.reference, **_cell(ref, None)})
@@ -169,7 +176,7 @@ def section(cfg: BenchmarkCfg, table: list[dict]) -> list[str]:
         "Source: `blf_mujoco/benchmark/ablation.py`; every figure is in the run folder's `ablation.csv`.", ""]
     get = {(c["condition"], c["arm"], c["controller"]): c for c in table}
     head = "| controller | runs | " + " | ".join(h for _, h, _ in EVENTS) + " | " + " | ".join(h for _, h, _ in FIGURES) + " |"
-    for cname in cfg.ablation_conditions():
+    for cname in ablation_conditions(cfg):
         for arm in cfg.arms:
             lines += [f"### `{cname}` on `{arm}`", "", head, "|---|---|" + "---|" * (len(EVENTS) + len(FIGURES))]
             for ctrl in [ref, *cfg.ablation.controllers]:

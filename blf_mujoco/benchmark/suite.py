@@ -40,6 +40,8 @@ class AblationCfg(StrictModel):
 class BenchmarkCfg(StrictModel):
     name: SafeName
     description: str = ""
+    ablation: AblationCfg | None = None  # the page's ablation table (benchmark/ablation.py)
+
     arms: list[str] = Field(min_length=1)
     controllers: list[str] = Field(min_length=1)
     conditions: dict[str, ConditionCfg] = Field(min_length=1)
@@ -48,13 +50,6 @@ class BenchmarkCfg(StrictModel):
     set: list[str] = Field(default_factory=list)
     arm_set: dict[str, list[str]] = Field(default_factory=dict)
     compare: dict[str, dict[str, Any]] = Field(default_factory=dict)
-    ablation: AblationCfg | None = None
-
-    def ablation_conditions(self) -> list[str]:
-        """The conditions of the ablation table (none without one)."""
-        if self.ablation is None:
-            return []
-        return list(self.ablation.conditions) or list(self.conditions)
 
 
 class BenchmarkFile(StrictModel):
