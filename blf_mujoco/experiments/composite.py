@@ -2,7 +2,7 @@
 Pan-Yu composite learning (docs/composite.md), per period of the reference, on every shipped arm
 with a periodic reference.
 
-    python -m blf_mujoco.experiments.composite [--docs DIR] [--periods P]
+    python -m blf_mujoco.experiments.composite [--docs DIR] [--periods P] [--points N]
 
 writes ``DIR/composite.md`` (default ``docs``) and its figures in ``DIR/figures/composite/``; every
 number on the page comes from this run. Per arm, four controllers built as ``blf-mujoco compare``
@@ -10,13 +10,20 @@ builds them: ``blf_lwnn`` (the scenario's BLF gains and LWNN, the paper's update
 (the same plus the instantaneous prediction-error term of composite adaptation, (C4)),
 ``blf_composite_learning`` (the same plus Pan-Yu's interval-excitation term, (P5); Python engine)
 and ``ctc_oracle`` (computed torque with the plant's exact
-model: the tracking an exact model gives, an upper bound only). Each runs ``P`` periods (default 6).
+model: the tracking an exact model gives, an upper bound only). Each runs ``P`` periods (default 6)
+with ``[metrics.learning]`` on (``N`` held-out points, default 4096; blf_mujoco/learning.py), so the
+page scores learning on the trajectory and off it.
+
+Every claim the page makes about the updates is counted per period by :func:`claim_counts` from
+the runs' metrics (no period is chosen for it): how many arms satisfy it at each period, and which
+do not.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import math
 import platform
 import time
 from pathlib import Path
@@ -35,28 +42,134 @@ ARMS = ["paper_one_link_corrected", "two_link_sine", "serial_arm4_sine", "panda_
         "xarm7_sine", "ur5_sine"]
 CONTROLLERS = ["blf_lwnn", "blf_composite", "blf_composite_learning", "ctc_oracle"]
 LEARNERS = ["blf_lwnn", "blf_composite", "blf_composite_learning"]
+COMPOSITES = ["blf_composite", "blf_composite_learning"]  # the updates the claims are made of
 LABEL = {"blf_lwnn": "paper (29)", "blf_composite": "composite adaptation (C4)",
          "blf_composite_learning": "composite learning (P5)", "ctc_oracle": "ctc_oracle (ORACLE)"}
-TARGET_RATIO = 0.1  # the goal: rms(f - f_hat) / rms(f) <= 0.1 by the third period
+TARGET_RATIO = 0.1  # the goal: rms(f - f_hat) / rms(f) <= 0.1 (the issue: by the third period)
 TARGET_TRACKING = 3.0  # and rms e1 within 3x of the oracle
+POINTS = 4096  # [metrics.learning] points: a grid of 64^2 (one link), 8^4 (two links), else Halton
 
 
 def _period(name: str) -> float:
     return runner.build(scenario.resolve(scenario.load(name))).reference.period()
 
 
-def run_arm(name: str, periods: int) -> dict:
+def run_arm(name: str, periods: int, points: int = POINTS) -> dict:
     P = _period(name)
-    scn = scenario.load(name, [f"sim.t_end={periods * P!r}", f"metrics.settle_time={2 * P!r}"])
-    out = {"period": P, "runs": {}}
+    scn = scenario.load(name, [f"sim.t_end={periods * P!r}", f"metrics.settle_time={2 * P!r}",
+                               f"metrics.learning={{points={points}}}"])
+    out = {"period": P, "runs": {}, "gains": {}}
     for e in compare.entries(scn, CONTROLLERS):
         t0 = time.perf_counter()
         _, r = runner.run_scenario(e.scn, None)
         m = r.metrics
         m["_wall"] = time.perf_counter() - t0
-        m["_composite"] = e.res.controller.model_dump().get("approximator", {}).get("composite")
+        c = e.res.controller.model_dump()
+        m["_composite"] = c.get("approximator", {}).get("composite")
+        for k in ("lambda1", "lambda2", "kp", "kd"):
+            if k in c:
+                out["gains"][k] = float(np.max(c[k]))
         out["runs"][e.name] = m
     return out
+
+
+# ----------------------------------------------------------------------------- the claims, per period
+def _at(m: dict, key: str, p: int) -> float:
+    """m[key][p], or NaN where the run has no such period (a breach ends it early) or key."""
+    v = m.get(key)
+    return float(v[p]) if v is not None and p < len(v) and v[p] is not None else math.nan
+
+
+def _e1_at(m: dict, p: int) -> float:
+    v = m.get("rms_e1_by_period")
+    return float(max(v[p])) if v is not None and p < len(v) else math.nan
+
+
+def _key(key: str, who: str | None = None, scale: float = 1.0):
+    """The value of ``key`` at period p of update c (or of controller ``who``), times ``scale``."""
+    return lambda runs, c, p: scale * _at(runs.get(who or c, {}), key, p)
+
+
+def _track(who: str | None = None, scale: float = 1.0):
+    return lambda runs, c, p: scale * _e1_at(runs.get(who or c, {}), p)
+
+
+def _held_out(who: str | None = None):
+    """The held-out f ratio, NaN (undecided) where the set identifies no parameter of that run
+    (f_hat = 0 over the whole set: the ratio is 1 whatever was learned on the trajectory)."""
+    def value(runs, c, p):
+        m = runs.get(who or c, {})
+        ok = _at(m, "learning_identified_fraction_by_period", p) > 0
+        return _at(m, "learning_f_ratio_by_period", p) if ok else math.nan
+    return value
+
+
+def _level(v: float):
+    return lambda runs, c, p: v
+
+
+#: (the claim, its left side, "<=" or "<", its right side): each side a value of arm ``runs``, update
+#: ``c``, period ``p`` (0-based). A NaN on either side (a missing period or key) is undecided.
+CLAIMS = [
+    (f"rms(f - f_hat) / rms(f) <= {TARGET_RATIO:g}", _key("f_tilde_ratio_by_period"), "<=", _level(TARGET_RATIO)),
+    (f"rms(f_u - f_hat) / rms(f_u) <= {TARGET_RATIO:g}", _key("f_u_tilde_ratio_by_period"), "<=",
+     _level(TARGET_RATIO)),
+    ("lower f ratio than the paper's update", _key("f_tilde_ratio_by_period"), "<",
+     _key("f_tilde_ratio_by_period", "blf_lwnn")),
+    ("lower f_u ratio than the paper's update", _key("f_u_tilde_ratio_by_period"), "<",
+     _key("f_u_tilde_ratio_by_period", "blf_lwnn")),
+    ("better tracking (worst-joint rms e1) than the paper's update", _track(), "<", _track("blf_lwnn")),
+    (f"tracking within {TARGET_TRACKING:g}x of the oracle", _track(), "<=", _track("ctc_oracle", TARGET_TRACKING)),
+    ("lower held-out f ratio than the paper's update (off the trajectory)", _held_out(), "<",
+     _held_out("blf_lwnn")),
+]
+
+
+def claim_counts(results: dict, learner: str, periods: int) -> list[tuple[str, list[tuple]]]:
+    """Per claim of :data:`CLAIMS`, per period p = 1..``periods``: (arms that satisfy it, arms that
+    do not, arms undecided: a value missing or NaN), all from the runs' metrics."""
+    out = []
+    for text, lhs, op, rhs in CLAIMS:
+        row = []
+        for p in range(periods):
+            yes, no, und = [], [], []
+            for name, data in results.items():
+                x, y = lhs(data["runs"], learner, p), rhs(data["runs"], learner, p)
+                if not (np.isfinite(x) and np.isfinite(y)):
+                    und.append(name)
+                elif (x <= y) if op == "<=" else (x < y):
+                    yes.append(name)
+                else:
+                    no.append(name)
+            row.append((yes, no, und))
+        out.append((text, row))
+    return out
+
+
+def _count_cell(cell: tuple, n: int) -> str:
+    yes, no, und = cell
+    s = f"{len(yes)}/{n}"
+    if no:
+        s += " (not: " + ", ".join(no) + ")"
+    if und:
+        s += " (undecided: " + ", ".join(und) + ")"
+    return s
+
+
+def _summary(row: list[tuple], n: int) -> str:
+    """One line of a claim's per-period counts: "k1, k2, ... of n"; where all n hold."""
+    ks = [len(c[0]) for c in row]
+    allp = [str(p + 1) for p, k in enumerate(ks) if k == n]
+    where = (f"all {n} at every period" if len(allp) == len(ks) else
+             f"all {n} at period{'s' if len(allp) > 1 else ''} {', '.join(allp)} only" if allp else
+             f"all {n} at no period")
+    return f"{', '.join(map(str, ks))} of {n} (periods 1-{len(ks)}): {where}"
+
+
+def _pooled(v) -> float:
+    """rms over joints of a per-joint rms (equal counts per joint)."""
+    a = np.asarray(v, dtype=float) if v is not None else np.array([math.nan])
+    return float(np.sqrt(np.mean(a * a)))
 
 
 #: The gain study: one arm, the preset's bandwidth, these gains (1/s).
@@ -97,7 +210,7 @@ def _fmt(v, digits=3) -> str:
 
 def _figure(name: str, data: dict, figdir: Path) -> Path:
     runs = data["runs"]
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, ax = plt.subplots(1, 4, figsize=(17, 3.6))
     for c, style, color in (("blf_lwnn", "o-", "C0"), ("blf_composite", "s-", "C1"),
                             ("blf_composite_learning", "^-", "C2")):
         m = runs[c]
@@ -107,21 +220,195 @@ def _figure(name: str, data: dict, figdir: Path) -> Path:
                        label=f"{LABEL[c]}: f_u")
         ax[1].semilogy(p, _e1(m), style, color=color, label=LABEL[c])
         ax[2].semilogy(p, m["param_change_by_period"], style, color=color, label=LABEL[c])
+        h = m.get("learning_f_ratio_by_period", [])
+        ax[3].plot(np.arange(1, len(h) + 1), h, style, color=color, label=f"{LABEL[c]}: held-out f ratio")
+        d = np.array(m.get("learning_theta_distance_by_period", []), dtype=float)
+        if np.any(np.isfinite(d)):
+            ax[3].plot(np.arange(1, len(d) + 1), d, style[0] + "--", color=color, mfc="none",
+                       label=f"{LABEL[c]}: theta distance")
     o = runs["ctc_oracle"]
     ax[1].semilogy(np.arange(1, len(o["rms_e1_by_period"]) + 1), _e1(o), "k:", label=LABEL["ctc_oracle"])
     ax[0].axhline(TARGET_RATIO, color="grey", lw=0.8)
-    ax[0].set_title("rms(f - f_hat) / rms(f), joints pooled")
+    ax[0].set_title("on the trajectory: rms(f - f_hat) / rms(f)")
     ax[1].set_title("rms e1 per period, worst joint (rad)")
     ax[2].set_title("||theta(end) - theta(start)|| / ||theta(end)||")
+    ax[3].set_title("held-out set: f ratio; ||P(theta - theta*)|| / ||P theta*||")
     for a in ax:
         a.set_xlabel("period")
         a.grid(True, which="both", alpha=0.3)
-        a.legend(fontsize=7)
+        a.legend(fontsize=6)
     fig.suptitle(name)
     fig.tight_layout()
     path = figdir / f"{name}.png"
     plots.save(fig, path)
     return path
+
+
+def _claims_section(results: dict, periods: int) -> list[str]:
+    n = len(results)
+    L = [f"## Headline: every claim at every period ({periods} periods run, {n} arms)",
+         "",
+         "Each claim below is counted at **each** period of the reference by `claim_counts` "
+         "(`blf_mujoco/experiments/composite.py`) from the runs' per-period metrics; no period is chosen "
+         "for it. The issue states the goal (ratio <= 0.1, tracking within 3x of the oracle) for the third "
+         "period; the counts say where it holds and where it does not. Ratios are rms(f - f_hat) / rms(f) "
+         "and rms(f_u - f_hat) / rms(f_u) over the period's trajectory, all joints pooled; tracking is the "
+         "worst joint's rms e1 in the period; the held-out ratio is that of `[metrics.learning]` at the "
+         "period's end ([below](#learning-off-the-trajectory)). \"k/n (not: ...)\" names the arms that do "
+         "not satisfy it; undecided: a value missing (a run that ended early) or null, and for the held-out "
+         "claim a set that identifies no parameter of the update (f_hat = 0 on the whole set, the ratio 1 "
+         "whatever was learned).", ""]
+    for c in COMPOSITES:
+        counts = claim_counts(results, c, periods)
+        L += [f"**{LABEL[c]}** (`{c}`), arms satisfying each claim, by period:", ""]
+        L += [f"- {text}: {_summary(row, n)};" for text, row in counts]
+        L += ["", "| claim | " + " | ".join(f"period {p + 1}" for p in range(periods)) + " |",
+              "|---|" + "---|" * periods]
+        L += ["| " + text + " | " + " | ".join(_count_cell(cell, n) for cell in row) + " |" for text, row in counts]
+        L.append("")
+    last = [results[a]["runs"][c]["param_change_by_period"][-1] for a in results for c in LEARNERS
+            if results[a]["runs"][c].get("param_change_by_period")]
+    g = {k: sorted({d["gains"].get(k) for d in results.values() if d["gains"].get(k) is not None})
+         for k in ("lambda1", "lambda2", "kp", "kd")}
+    L += ["Why tracking stays far from the oracle on most arms although f_hat is learned along the "
+          f"trajectory: the oracle cancels f exactly with kp = {_fmt(max(g['kp']))}, kd = {_fmt(max(g['kd']))} "
+          f"(the `ctc_oracle` preset), while the BLF law keeps each scenario's gains (lambda1 "
+          f"{', '.join(_fmt(v) for v in g['lambda1'])}, lambda2 {', '.join(_fmt(v) for v in g['lambda2'])} "
+          "1/s over the arms; per arm in its heading) and the residual f_u - f_hat still drives e1 through "
+          "them. A local linear model per field cannot fit f exactly over the region a field covers, so the "
+          f"parameters keep moving with the state: the last period's parameter change is {_fmt(min(last), 2)} "
+          f"to {_fmt(max(last), 2)} over the arms and updates (none is 0).", ""]
+    return L
+
+
+def _learning_section(results: dict, periods: int) -> list[str]:
+    cols = " | ".join(f"period {p + 1}" for p in range(periods))
+    L = ["## Learning off the trajectory", "",
+         "The ratios above are measured where the arm went. With `[metrics.learning]` on "
+         "(docs/outputs.md#learning-off-the-trajectory, `blf_mujoco/learning.py`) each run also scores "
+         "f_hat at the end of every period on a fixed held-out set over the whole constraint box D (a full "
+         "grid for one or two joints, else scrambled Halton points; the set is named per arm below), "
+         "against the plant's true f; the least-squares best fit theta* of the same approximator with its "
+         "current fields over that set (inside the projection box (30)) gives the floor, what the "
+         "approximator could do; and ||P (theta - theta*)|| / ||P theta*|| is the distance of theta to "
+         "it in the parameter directions the set identifies (P onto the row space of the design matrix; "
+         "the identified fraction is that share of the parameters; null where the set identifies none).",
+         "",
+         "Held-out f ratio rms(f - f_hat) / rms(f) at the end of each period, and in brackets the floor "
+         "rms(f - Phi theta*) / rms(f):", "",
+         f"| arm | held-out set | update | {cols} |", "|---|---|---|" + "---|" * periods]
+    for name, data in results.items():
+        for c in LEARNERS:
+            m = data["runs"][c]
+            L.append(f"| `{name}` | {m.get('learning_set', 'n/a')} | {LABEL[c]} | " + " | ".join(
+                f"{_fmt(_at(m, 'learning_f_ratio_by_period', p))} ({_fmt(_at(m, 'learning_floor_ratio_by_period', p), 2)})"
+                for p in range(periods)) + " |")
+    L += ["", "Distance of theta to the best fit, ||P (theta - theta*)|| / ||P theta*||, and in brackets "
+          "the identified fraction of the parameters:", "",
+          f"| arm | update | {cols} |", "|---|---|" + "---|" * periods]
+    for name, data in results.items():
+        for c in LEARNERS:
+            m = data["runs"][c]
+            L.append(f"| `{name}` | {LABEL[c]} | " + " | ".join(
+                f"{_fmt(_at(m, 'learning_theta_distance_by_period', p), 2)} "
+                f"({_fmt(_at(m, 'learning_identified_fraction_by_period', p), 2)})" for p in range(periods)) + " |")
+    blind = [a for a, d in results.items()
+             if all(not np.any(np.asarray(d["runs"][c].get("learning_identified_fraction_by_period") or [0.0]) > 0)
+                    for c in LEARNERS)]
+    L += [""]
+    if blind:
+        L += [f"On {', '.join(f'`{a}`' for a in blind)} the held-out set identifies no parameter at any "
+              "period (identified fraction 0 for every update): none of its points lies inside a receptive "
+              "field the network allocated along its trajectory (a field covers a ball of radius mu in the "
+              "normalised 2n-dimensional box, a vanishing share of it in 8 to 14 dimensions), so f_hat = 0 "
+              "there and the held-out ratio is 1, the distance is null, and nothing off the trajectory is "
+              "learned or can be measured over D by this set. That is the metric's answer, not a failure of "
+              "the run: it says the trajectory ratios of these arms hold on the trajectory only.", ""]
+    L += ["**What parameter change shows, and what it does not.** `param_change_by_period` is "
+          "||theta(end) - theta(start)|| / ||theta(end)|| over a period: it says how much theta moved, "
+          "not where to. A value near 0 can mean theta settled at the best fit, or that learning stopped "
+          "(an update whose gain is spent, a projection at its bound, an unexcited field); a value that "
+          "stays large, as here, can be a local model following the state along the trajectory while the "
+          "fit over D is as good as it gets. Convergence is the distance to theta*, which needs a set "
+          "that identifies the parameters: where the identified fraction is 0 the runs say nothing of "
+          "convergence, whatever the parameter change.", "",
+          "Excitation over each period (per arm below): per field the Gram matrix G_k = sum dt Psi_k "
+          "Psi_k^T of its regressor along the trajectory: the fields visited, those with G_k of full rank "
+          "(every direction of the field's local model excited in the period: Pan and Yu's interval "
+          "excitation), and the median over the visited fields of lambda_min(G_k) / T. Composite learning "
+          "also reports its own stored excitation (sigma_min of each field's Q_k at its best time) at the "
+          "end of the run (not per period).", ""]
+    return L
+
+
+def _true_m_section(results: dict) -> list[str]:
+    keys = ("rms_f_tilde_settled", "rms_f_tilde_eff_settled", "rms_f_tilde_eff_true_m_settled",
+            "rms_f_u_tilde_eff_settled")
+    differ, same = [], []
+    for name, data in results.items():
+        d = any(not np.allclose(data["runs"][c].get(keys[1], [math.nan]), data["runs"][c].get(keys[2], [math.nan]),
+                                rtol=1e-9, atol=0.0) for c in LEARNERS)
+        (differ if d else same).append(name)
+    L = ["## The effective estimate with the true M", "",
+         "e3 carries part of f (docs/errata.md#o2): e2' sees f - f_hat + M^-1 e3, so the loop's effective "
+         "estimate is f_hat - M^-1 e3. `rms_f_tilde_eff_settled` takes M^-1 e3 with the controller's "
+         "nominal M_n (`minv_e3`), which is wrong under model error; `rms_f_tilde_eff_true_m_settled` takes "
+         "it with the plant's true M (`minv_e3_true`, scoring only). Settled (the third period on: "
+         "`metrics.settle_time` = 2 periods), joints pooled, rad/s^2.", "",
+         f"They are equal (to 1e-9) on {', '.join(f'`{a}`' for a in same) or 'no arm'} (no model error)"
+         + (f"; they differ on {', '.join(f'`{a}`' for a in differ)}:" if differ else "."), ""]
+    if differ:
+        L += ["| arm | update | rms(f - f_hat) | rms(f - (f_hat - M_n^-1 e3)) | rms(f - (f_hat - M^-1 e3)) (true M) | "
+              "rms(f_u - (f_hat - M_n^-1 e3)) |", "|---|---|---|---|---|---|"]
+        for name in differ:
+            for c in LEARNERS:
+                m = results[name]["runs"][c]
+                L.append(f"| `{name}` | {LABEL[c]} | " + " | ".join(_fmt(_pooled(m.get(k))) for k in keys) + " |")
+        L += ["", "With the true M the effective estimate still leaves (M^-1 - M_n^-1) tau_r, which the "
+              "law's torque adds to q'' under model error; against f_u (last column) the nominal reading is "
+              "the consistent one (docs/outputs.md).", ""]
+    return L
+
+
+def _arm_section(name: str, data: dict) -> list[str]:
+    runs = data["runs"]
+    comp = runs["blf_composite"]["_composite"]
+    cl = runs["blf_composite_learning"]
+    g = data["gains"]
+    a, b, c, o = runs["blf_lwnn"], runs["blf_composite"], cl, runs["ctc_oracle"]
+    L = ["", f"### `{name}` (period {data['period']:.4g} s; composite gain {comp['gain']:g} 1/s, "
+             f"bandwidth {comp['bandwidth']:g} rad/s; lambda1 {_fmt(g.get('lambda1'))}, lambda2 "
+             f"{_fmt(g.get('lambda2'))}; oracle kp {_fmt(g.get('kp'))}, kd {_fmt(g.get('kd'))})", "",
+         f"![{name}: per period](figures/composite/{name}.png)", "",
+         "| period | f ratio, paper | f ratio, adaptation | f ratio, learning | f_u ratio, paper | "
+         "f_u ratio, adaptation | f_u ratio, learning | rms e1 paper | rms e1 adaptation | rms e1 learning | "
+         "rms e1 oracle | param change paper | param change adaptation | param change learning |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for p in range(len(a["rms_e1_by_period"])):
+        L.append("| " + " | ".join([str(p + 1)] + [_fmt(_at(m, k, p)) for k in ("f_tilde_ratio_by_period",
+                                                                               "f_u_tilde_ratio_by_period")
+                                                   for m in (a, b, c)]
+                                   + [_fmt(_e1_at(m, p)) for m in (a, b, c, o)]
+                                   + [_fmt(_at(m, "param_change_by_period", p), 2) for m in (a, b, c)]) + " |")
+    L += ["", f"Off the trajectory ({a.get('learning_set', 'n/a')}, {a.get('learning_points', 'n/a')} points; "
+              f"f_u0 = M_n^-1 (qfrc_passive - qfrc_bias), equal to f without model error):", "",
+          "| period | update | held-out f ratio | held-out f_u0 ratio | floor | theta distance | identified "
+          "fraction | fields visited | full rank | median lambda_min / T |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for p in range(len(a["rms_e1_by_period"])):
+        for m, cc in ((a, "blf_lwnn"), (b, "blf_composite"), (c, "blf_composite_learning")):
+            v = [_at(m, k, p) for k in ("learning_f_ratio_by_period", "learning_f_u0_ratio_by_period",
+                                         "learning_floor_ratio_by_period", "learning_theta_distance_by_period",
+                                         "learning_identified_fraction_by_period",
+                                         "excitation_fields_visited_by_period", "excitation_fields_full_rank_by_period",
+                                         "excitation_lambda_min_median_by_period")]
+            L.append(f"| {p + 1} | {LABEL[cc]} | " + " | ".join(
+                [_fmt(x) for x in v[:3]] + [_fmt(x, 2) for x in v[3:5]] + [_fmt(x, 4) for x in v[5:7]] + [_fmt(v[7])])
+                + " |")
+    L += ["", f"Composite learning's stored excitation at the end of the run: {cl.get('ie_fields_excited', 0)} of "
+              f"{cl.get('ie_fields_stored', 0)} fields interval-excited (sigma_min(Q_k) >= "
+              f"{_fmt(cl.get('ie_level'))}; largest {_fmt(cl.get('ie_sigma_min_max'))}, median "
+              f"{_fmt(cl.get('ie_sigma_min_median'))})."]
+    return L
 
 
 def page(results: dict, gains: list[dict], periods: int, command: str, wall: float, docs: Path) -> str:
@@ -184,50 +471,11 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
          "`f_tilde_ratio_by_period` (against f) and `f_u_tilde_ratio_by_period` (against f_u), joints pooled; "
          "`rms_f_u_tilde_settled` per joint; the recorded columns `qdd` (the plant's q'' without the "
          "disturbance) and `minv_tau` (M_n^-1 tau_a) give f_u = qdd - minv_tau (docs/outputs.md).",
-         "",
-         f"## Headline: the third period, per arm ({periods} periods run)",
-         "",
-         "Ratios are rms(f - f_hat) / rms(f) and rms(f_u - f_hat) / rms(f_u), all joints pooled; tracking is "
-         "the worst joint's rms e1 in that period; \"x oracle\" divides it by the oracle's.",
-         "",
-         "| arm | update | f ratio | f_u ratio | rms e1 (rad) | x oracle | param change | status |",
-         "|---|---|---|---|---|---|---|---|"]
-    for name, data in results.items():
-        o = _e1(data["runs"]["ctc_oracle"])
-        for c in LEARNERS:
-            m = data["runs"][c]
-            p = 2 if len(m["rms_e1_by_period"]) > 2 else len(m["rms_e1_by_period"]) - 1
-            e1 = _e1(m)[p]
-            L.append(f"| `{name}` | {LABEL[c]} | {_fmt(m['f_tilde_ratio_by_period'][p])} | "
-                     f"{_fmt(m['f_u_tilde_ratio_by_period'][p])} | {_fmt(e1)} | {_fmt(e1 / o[p], 2)} | "
-                     f"{_fmt(m['param_change_by_period'][p], 2)} | {m['status']} |")
-    # What was reached, stated from the numbers.
-    met_f = [n for n, d in results.items() if d["runs"]["blf_composite"]["f_tilde_ratio_by_period"][2] <= TARGET_RATIO]
-    met_fu = [n for n, d in results.items()
-              if d["runs"]["blf_composite"]["f_u_tilde_ratio_by_period"][2] <= TARGET_RATIO]
-    lower = [n for n, d in results.items()
-             if d["runs"]["blf_composite"]["f_u_tilde_ratio_by_period"][2] < d["runs"]["blf_lwnn"]["f_u_tilde_ratio_by_period"][2]]
-    track = [n for n, d in results.items()
-             if _e1(d["runs"]["blf_composite"])[2] <= TARGET_TRACKING * _e1(d["runs"]["ctc_oracle"])[2]]
-    better = [n for n, d in results.items() if _e1(d["runs"]["blf_composite"])[2] < _e1(d["runs"]["blf_lwnn"])[2]]
-    n = len(results)
+         ""]
+    L += _claims_section(results, periods)
+    L += _learning_section(results, periods)
+    L += _true_m_section(results)
     L += ["",
-          "Against the goal (third period, composite adaptation):",
-          "",
-          f"- rms(f_u - f_hat) / rms(f_u) <= {TARGET_RATIO:g}: {len(met_fu)} of {n} arms ({', '.join(met_fu) or 'none'});",
-          f"- rms(f - f_hat) / rms(f) <= {TARGET_RATIO:g}: {len(met_f)} of {n} ({', '.join(met_f) or 'none'});",
-          f"- lower f_u ratio than the paper's update: {len(lower)} of {n} ({', '.join(lower) or 'none'});",
-          f"- tracking within {TARGET_TRACKING:g}x of the oracle: {len(track)} of {n} ({', '.join(track) or 'none'}); "
-          f"better tracking than the paper's update: {len(better)} of {n} ({', '.join(better) or 'none'}).",
-          "",
-          "Why tracking stays far from the oracle although f_hat is learned: the oracle cancels f exactly with "
-          "kp = 25, kd = 10, while the BLF law keeps its soft gains (lambda1 = 2, lambda2 = 5 1/s on the 7-DOF "
-          "arms) and a residual f_u - f_hat of a few tenths of a rad/s^2 on the worst joint still drives e1 "
-          "through them; the pooled ratio hides that the error is largest, relatively, on the joints where f "
-          "is small (per-joint `rms_f_u_tilde_settled` in the metrics). A local linear model per field also "
-          "cannot fit f exactly over the region a field covers, so the parameters keep moving with the "
-          "state: the parameter change per period does not go to 0 with either update.",
-          "",
           "## Cost per step",
           "",
           "Wall time per control step of this page's runs (their `wall_time_s` / `steps`; the engine each "
@@ -262,28 +510,14 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
           "Nor does it make every start safer: the `model_error` condition of [benchmark.md](benchmark.md) "
           "has runs where `blf_composite` reaches a barrier in the first second and `blf_lwnn` does not.",
           "",
-          "## Per period"]
+          "## Per period",
+          "",
+          "Per arm: on the trajectory (f and f_u ratios, worst-joint rms e1, parameter change), then off it "
+          "(the held-out set of `[metrics.learning]`, at the end of each period, and the excitation of "
+          "each update's regressor over the period). Gains: the BLF law's largest lambda1 and its lambda2 "
+          "(1/s), the oracle's kp (1/s^2) and kd (1/s), as the runs were built."]
     for name, data in results.items():
-        runs = data["runs"]
-        comp = runs["blf_composite"]["_composite"]
-        cl = runs["blf_composite_learning"]
-        L += ["", f"### `{name}` (period {data['period']:.4g} s; composite gain {comp['gain']:g} 1/s, "
-                  f"bandwidth {comp['bandwidth']:g} rad/s)", "",
-              f"![{name}: per period](figures/composite/{name}.png)", "",
-              f"Composite learning at the end: {cl.get('ie_fields_excited', 0)} of {cl.get('ie_fields_stored', 0)} "
-              f"fields interval-excited (sigma_min(Q_k) >= {_fmt(cl.get('ie_level'))}; largest "
-              f"{_fmt(cl.get('ie_sigma_min_max'))}, median {_fmt(cl.get('ie_sigma_min_median'))}).", "",
-              "| period | f ratio, paper | f ratio, adaptation | f ratio, learning | f_u ratio, paper | "
-              "f_u ratio, adaptation | f_u ratio, learning | rms e1 paper | rms e1 adaptation | rms e1 learning | "
-              "rms e1 oracle | param change paper | param change adaptation | param change learning |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        a, b, c, o = runs["blf_lwnn"], runs["blf_composite"], cl, runs["ctc_oracle"]
-        for p in range(len(a["rms_e1_by_period"])):
-            L.append("| " + " | ".join([str(p + 1)] + [_fmt(m[k][p]) for k in ("f_tilde_ratio_by_period",
-                                                                              "f_u_tilde_ratio_by_period")
-                                                       for m in (a, b, c)]
-                                       + [_fmt(_e1(m)[p]) for m in (a, b, c, o)]
-                                       + [_fmt(m["param_change_by_period"][p], 2) for m in (a, b, c)]) + " |")
+        L += _arm_section(name, data)
     L += ["", "## Reproduce", "", f"    {command}", "",
           "One arm with its own settings: `blf-mujoco run panda_model_error --set "
           "'controller.approximator.composite={gain=500.0, bandwidth=50.0}'`; the per-period keys are in "
@@ -292,7 +526,7 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
     return "\n".join(L)
 
 
-def main(docs: Path, periods: int) -> Path:
+def main(docs: Path, periods: int, points: int = POINTS) -> Path:
     if periods < 3:
         raise SystemExit("--periods: at least 3 (the goal is stated for the third period)")
     figdir = docs / "figures" / "composite"
@@ -300,11 +534,11 @@ def main(docs: Path, periods: int) -> Path:
     t0 = time.perf_counter()
     results = {}
     for name in ARMS:
-        results[name] = run_arm(name, periods)
+        results[name] = run_arm(name, periods, points)
         _figure(name, results[name], figdir)
         print(f"{name}: done", flush=True)
     cmd = "python -m blf_mujoco.experiments.composite" + (f" --docs {docs}" if docs != Path("docs") else "") + \
-        (f" --periods {periods}" if periods != 6 else "")
+        (f" --periods {periods}" if periods != 6 else "") + (f" --points {points}" if points != POINTS else "")
     gains = gain_study(periods)
     text = page(results, gains, periods, cmd, time.perf_counter() - t0, docs)
     path = docs / "composite.md"
@@ -316,5 +550,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs", type=Path, default=Path("docs"))
     ap.add_argument("--periods", type=int, default=6)
+    ap.add_argument("--points", type=int, default=POINTS, help="[metrics.learning] points (held-out set)")
     a = ap.parse_args()
-    print(main(a.docs, a.periods))
+    print(main(a.docs, a.periods, a.points))
