@@ -1,4 +1,4 @@
-"""Composite learning (approximators/composite.py, docs/composite.md): the discrete scheme (C1)-(C4)
+"""Composite adaptation (Slotine-Li, approximators/composite.py, docs/composite.md): the discrete scheme (C1)-(C4)
 identifies what it should, the options are validated, the per-period report is consistent, and in
 closed loop it lowers rms(f - f_hat) against the paper's update."""
 
@@ -104,7 +104,7 @@ def test_per_period_report_and_parameter_change():
 
 def test_composite_lowers_f_tilde_against_the_paper_update():
     """Two-link sinusoid, three periods: the paper's update leaves rms(f - f_hat) near rms(f) (e3
-    carries f, docs/errata.md#o2); composite learning brings it down and tracks better."""
+    carries f, docs/errata.md#o2); composite adaptation brings it down and tracks better."""
     over = ["sim.t_end=18.85", "metrics.settle_time=2"]
     _, paper = runner.run_scenario(scenario.load("two_link_sine", over), None)
     _, comp = runner.run_scenario(scenario.load("two_link_sine", over + [COMPOSITE]), None)
@@ -133,3 +133,44 @@ def test_blf_composite_preset():
     scn = scenario.load("paper_one_link", ["sim.timestep=0.01"])  # dt = 10 ms: both are capped
     e, = compare.entries(scn, ["blf_composite"])
     assert e.res.controller.model_dump()["approximator"]["composite"] == {"gain": pytest.approx(50.0), "bandwidth": pytest.approx(10.0)}
+
+
+def _synthetic_arm(paper_e1, comp_e1, comp_f, oracle_e1, held=(0.5, 0.5), ident=(1.0, 1.0)):
+    """One arm's runs as the generator stores them, two periods, one joint."""
+    def run(e1, f, h):
+        return {"rms_e1_by_period": [[v] for v in e1], "f_tilde_ratio_by_period": list(f),
+                "f_u_tilde_ratio_by_period": list(f), "learning_f_ratio_by_period": list(h),
+                "learning_identified_fraction_by_period": list(ident)}
+    return {"period": 1.0, "gains": {}, "runs": {
+        "blf_lwnn": run(paper_e1, [0.3, 0.3], held), "blf_composite": run(comp_e1, comp_f, (0.4, 0.6)),
+        "ctc_oracle": {"rms_e1_by_period": [[v] for v in oracle_e1]}}}
+
+
+def test_per_period_claim_counts_come_from_the_metrics():
+    """experiments/composite.py counts each claim at each period from the runs' metrics: change a
+    metric and the count changes; a missing period or a held-out set that identifies nothing is
+    undecided, not a pass or a fail."""
+    from blf_mujoco.experiments import composite as cp
+
+    results = {
+        "a": _synthetic_arm([1.0, 1.0], [0.5, 2.0], [0.05, 0.2], [0.2, 0.2]),
+        "b": _synthetic_arm([1.0, 1.0], [0.9, 0.9], [0.05, 0.05], [0.5, 0.5], ident=(0.0, 0.0)),
+        "c": _synthetic_arm([1.0, 1.0], [1.5], [0.5], [0.1, 0.1]),  # ended in period 1
+    }
+    counts = dict(cp.claim_counts(results, "blf_composite", 2))
+    assert set(counts) == {text for text, *_ in cp.CLAIMS}
+    better = counts["better tracking (worst-joint rms e1) than the paper's update"]
+    assert better == [(["a", "b"], ["c"], []), (["b"], ["a"], ["c"])]
+    ratio = counts["rms(f - f_hat) / rms(f) <= 0.1"]
+    assert ratio == [(["a", "b"], ["c"], []), (["b"], ["a"], ["c"])]
+    oracle = counts["tracking within 3x of the oracle"]
+    assert oracle == [(["a", "b"], ["c"], []), (["b"], ["a"], ["c"])]  # 0.5 <= 0.6, 0.9 <= 1.5, 1.5 > 0.3; 2 > 0.6
+    held = counts["lower held-out f ratio than the paper's update (off the trajectory)"]
+    assert held == [(["a", "c"], [], ["b"]), ([], ["a", "c"], ["b"])]
+    results["a"]["runs"]["blf_composite"]["rms_e1_by_period"][1] = [0.9]  # now better at period 2
+    assert dict(cp.claim_counts(results, "blf_composite", 2))[
+        "better tracking (worst-joint rms e1) than the paper's update"][1] == (["a", "b"], [], ["c"])
+    # the page's headline is those counts, per period
+    text = "\n".join(cp.claim_tables(results, 2, ["blf_composite"]))
+    assert "| better tracking (worst-joint rms e1) than the paper's update | 2/3 (not: c) | 2/3 (undecided: c) |" in text
+    assert "- rms(f - f_hat) / rms(f) <= 0.1: 2, 1 of 3 (periods 1-2): all 3 at no period;" in text

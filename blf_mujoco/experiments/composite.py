@@ -244,6 +244,21 @@ def _figure(name: str, data: dict, figdir: Path) -> Path:
     return path
 
 
+def claim_tables(results: dict, periods: int, learners: list[str]) -> list[str]:
+    """The page's headline lines for each update: per claim its counts per period
+    (:func:`claim_counts`), as a list and as a table naming the arms that fail."""
+    n, L = len(results), []
+    for c in learners:
+        counts = claim_counts(results, c, periods)
+        L += [f"**{LABEL[c]}** (`{c}`), arms satisfying each claim, by period:", ""]
+        L += [f"- {text}: {_summary(row, n)};" for text, row in counts]
+        L += ["", "| claim | " + " | ".join(f"period {p + 1}" for p in range(periods)) + " |",
+              "|---|" + "---|" * periods]
+        L += ["| " + text + " | " + " | ".join(_count_cell(cell, n) for cell in row) + " |" for text, row in counts]
+        L.append("")
+    return L
+
+
 def _claims_section(results: dict, periods: int) -> list[str]:
     n = len(results)
     L = [f"## Headline: every claim at every period ({periods} periods run, {n} arms)",
@@ -258,14 +273,7 @@ def _claims_section(results: dict, periods: int) -> list[str]:
          "not satisfy it; undecided: a value missing (a run that ended early) or null, and for the held-out "
          "claim a set that identifies no parameter of the update (f_hat = 0 on the whole set, the ratio 1 "
          "whatever was learned).", ""]
-    for c in COMPOSITES:
-        counts = claim_counts(results, c, periods)
-        L += [f"**{LABEL[c]}** (`{c}`), arms satisfying each claim, by period:", ""]
-        L += [f"- {text}: {_summary(row, n)};" for text, row in counts]
-        L += ["", "| claim | " + " | ".join(f"period {p + 1}" for p in range(periods)) + " |",
-              "|---|" + "---|" * periods]
-        L += ["| " + text + " | " + " | ".join(_count_cell(cell, n) for cell in row) + " |" for text, row in counts]
-        L.append("")
+    L += claim_tables(results, periods, COMPOSITES)
     last = [results[a]["runs"][c]["param_change_by_period"][-1] for a in results for c in LEARNERS
             if results[a]["runs"][c].get("param_change_by_period")]
     g = {k: sorted({d["gains"].get(k) for d in results.values() if d["gains"].get(k) is not None})
