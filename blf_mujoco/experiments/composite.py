@@ -458,7 +458,17 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
          "the equations (P1)-(P5), the choice of a local least-squares regressor per field and of the "
          "forgetting window are in the docstring of `blf_mujoco/approximators/composite_learning.py`. Preset "
          f"`blf_composite_learning`: kappa {presets.CL_KAPPA:g} 1/s, bandwidth {presets.CL_BANDWIDTH:g} rad/s, "
-         f"forgetting {presets.CL_FORGETTING:g} 1/s; it runs in the Python engine only.",
+         f"forgetting {presets.CL_FORGETTING:g} 1/s; it runs in the Python engine only. Per receptive field k, "
+         "with y_f = q''_f - b_f from the filters above and phi_f,k = H[phi_k]:",
+         "",
+         "    Q_k = int exp(-l (t - s)) l wbar_k phi_f,k phi_f,k^T ds,   N_k = int exp(-l (t - s)) l wbar_k phi_f,k y_f^T ds",
+         "    t_e,k = the time of the largest sigma_min(Q_k) so far",
+         "    theta_k' = Proj(eta wbar_k phi_k xi^T - kappa (Q_k(t_e) theta_k - N_k(t_e)))",
+         "",
+         "`tests/test_update_law.py` shows that it identifies a linear f exactly with overlapping fields, that "
+         "theta converges to the stored pair's least-squares fit, and that the stored pair is that of the "
+         "largest sigma_min; `metrics.json` reports its stored excitation at the end of the run "
+         "(`ie_fields_stored`, `ie_fields_excited`, `ie_sigma_min_max`, `ie_sigma_min_median`).",
          "",
          "```toml",
          "[controller.approximator.composite_learning]   # in a [controller.approximator] of kind lwnn",
