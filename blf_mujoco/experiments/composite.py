@@ -232,7 +232,7 @@ def _figure(name: str, data: dict, figdir: Path) -> Path:
     ax[0].set_title("on the trajectory: rms(f - f_hat) / rms(f)")
     ax[1].set_title("rms e1 per period, worst joint (rad)")
     ax[2].set_title("||theta(end) - theta(start)|| / ||theta(end)||")
-    ax[3].set_title("held-out set: f ratio; ||P(theta - theta*)|| / ||P theta*||")
+    ax[3].set_title("held-out: f ratio (solid), theta distance (dashed)")
     for a in ax:
         a.set_xlabel("period")
         a.grid(True, which="both", alpha=0.3)
@@ -374,7 +374,7 @@ def _true_m_section(results: dict) -> list[str]:
                 L.append(f"| `{name}` | {LABEL[c]} | " + " | ".join(_fmt(_pooled(m.get(k))) for k in keys) + " |")
         L += ["", "With the true M the effective estimate still leaves (M^-1 - M_n^-1) tau_r, which the "
               "law's torque adds to q'' under model error; against f_u (last column) the nominal reading is "
-              "the consistent one (docs/outputs.md).", ""]
+              "the consistent one (docs/outputs.md)."]
     return L
 
 
