@@ -498,8 +498,11 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
           "## Cost per step",
           "",
           "Wall time per control step of this page's runs (their `wall_time_s` / `steps`; the engine each "
-          "ran in: composite learning runs in the Python engine only; `python bench/update_law.py` times "
-          "them all in the Python engine, side by side):",
+          "ran in: composite learning runs in the Python engine only). These runs have `[metrics.learning]` "
+          "on, and its scoring (the excitation sums per block of rows, a least squares over the held-out "
+          "set at each period's end when the fields changed) is inside the loop's wall time: it is most of "
+          "it where the set is large and the fields many (`two_link_sine`: a grid of 8^4 points); "
+          "`python bench/update_law.py` times the control step alone, all updates in the Python engine:",
           "",
           "| arm | " + " | ".join(LABEL[c] for c in LEARNERS) + " |",
           "|---|" + "---|" * len(LEARNERS)]
