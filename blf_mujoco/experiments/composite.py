@@ -482,7 +482,8 @@ def page(results: dict, gains: list[dict], periods: int, command: str, wall: flo
          "",
          "The controller's model is its nominal M_n. What its torque does, as far as it knows, is M_n^-1 tau_a; "
          "the rest of the acceleration is **f_u = q'' - M_n^-1 tau_a = f + (M^-1 - M_n^-1) tau_a**. That is what "
-         "composite adaptation and learning (and, through xi, the paper's update) makes f_hat converge to. Without model error "
+         "composite adaptation and learning (and, through xi, the paper's update) drives f_hat toward along the "
+         "trajectory (a target, not a shown convergence: see [below](#learning-off-the-trajectory)). Without model error "
          "f_u = f. With the 20 % model error of `panda_model_error` (plant 1.2 x heavier), f_u is about 1.2 f "
          "(the gravity torque is 1.2 x what M_n^-1 expects), so even a perfect f_hat = f_u leaves "
          "rms(f - f_hat) / rms(f) near 0.2: the goal \"<= 0.1 against f\" cannot be met by any learner "
