@@ -10,13 +10,13 @@ its kind (examples/my_suite.toml). It sees only what a real controller could (th
 torque into ``tau``; its recorded signals are arrays it overwrites in place (docs/extending.md).
 """
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
 
 from blf_mujoco.controllers import Controller, ControllerContext, register_controller
-from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel
+from blf_mujoco.schema import NonNegPerJoint, PosPerJoint, StrictModel, Tunable
 
 
 class SatPDParams(StrictModel):
@@ -25,6 +25,10 @@ class SatPDParams(StrictModel):
     kp: PosPerJoint = 50.0  # N m/rad
     kd: NonNegPerJoint = 10.0  # N m s/rad
     fraction: float = Field(default=0.9, gt=0, le=1)  # of tau_d: the clip
+    #: what ``blf-mujoco tune --controller sat_pd`` searches (docs/tuning.md): kp and kd as multiples of
+    #: the table's, log-uniform
+    TUNABLE: ClassVar[dict[str, Tunable]] = {"kp": Tunable(0.1, 10.0, relative=True),
+                                             "kd": Tunable(0.1, 10.0, relative=True)}
 
 
 class SaturatedPD(Controller):

@@ -31,8 +31,15 @@ def test_any_failure_outweighs_any_tracking_and_a_run_that_did_not_run_outweighs
     assert score({"status": "ok", "failed": "False", "rms_e1_settled": "0.02"})[0] == 0.02  # no moving joint
 
 
+def _built_in() -> list[str]:
+    """The controller kinds of this package (a test may have registered a plugin's)."""
+    from blf_mujoco.controllers.base import CONTROLLERS
+
+    return [k for k, o in CONTROLLERS.origins().items() if o == "built in"]
+
+
 def test_every_controller_with_gains_declares_a_space_and_each_is_a_field_of_its_model():
-    for kind in controllers.controller_kinds():
+    for kind in _built_in():
         params = controllers.get_controller(kind).params
         assert params.TUNABLE, kind
         for name, t in params.TUNABLE.items():
@@ -215,7 +222,7 @@ def test_docs_tuning_lists_every_declared_space():
     from blf_mujoco.tuning.space import Gain
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "tuning.md").read_text()
-    for kind in controllers.controller_kinds():
+    for kind in _built_in():
         p = controllers.get_controller(kind).params
         row = f"| `{kind}` | " + "; ".join(Gain(n, t).describe() for n, t in p.TUNABLE.items()) + " |"
         assert row in page, row
