@@ -319,6 +319,20 @@ def anti_windup(xi, tau, tau_d, enabled, out):
 
 
 @njit(cache=True, inline="always")
+def project_fields(theta, fields, count, c_theta):
+    """Proj (30) on the fields ``fields[:count]``: each entry of theta_k clipped to +-c_theta."""
+    for l_ in range(count):
+        k = fields[l_]
+        for r_ in range(theta.shape[1]):
+            for c in range(theta.shape[2]):
+                th = theta[k, r_, c]
+                if th > c_theta:
+                    theta[k, r_, c] = c_theta
+                elif th < -c_theta:
+                    theta[k, r_, c] = -c_theta
+
+
+@njit(cache=True, inline="always")
 def lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta):
     """theta_k += dt eta wbar_k phi_k xi^T for the active fields, then Proj (30) as a clip."""
     n_out = xi.shape[0]
@@ -383,15 +397,7 @@ def lwnn_update_composite(theta, active, na, wbar, phi, xi, dt_eta, c_theta, psi
             for c in range(n_out):
                 theta[k, r_, c] += gp * eps[c]
     lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta)  # (29) and Proj (30) on the active
-    for l_ in range(nlive):  # Proj (30) on the live fields (a no-op on the active ones, clipped above)
-        k = live[l_]
-        for r_ in range(rows):
-            for c in range(n_out):
-                th = theta[k, r_, c]
-                if th > c_theta:
-                    theta[k, r_, c] = c_theta
-                elif th < -c_theta:
-                    theta[k, r_, c] = -c_theta
+    project_fields(theta, live, nlive, c_theta)  # Proj (30) on the live fields (a no-op on the active ones)
     # (C2): advance the filters with this period's b and Psi
     for c in range(n_out):
         b_f[c] = alpha * b_f[c] + (1.0 - alpha) * b[c]

@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from blf_mujoco.kernels import lwnn_update, prediction_accel
+from blf_mujoco.kernels import lwnn_update, prediction_accel, project_fields
 
 
 @njit(cache=True, inline="always")
@@ -144,15 +144,7 @@ def lwnn_update_learning(theta, active, na, wbar, phi, xi, dt_eta, c_theta, xn, 
             for c in range(n_out):
                 theta[k, r_, c] -= s_k * tmp[r_, c]
     lwnn_update(theta, active, na, wbar, phi, xi, dt_eta, c_theta)  # (29) and Proj (30) on the active
-    for l_ in range(ns):  # Proj (30) on the stored fields
-        k = stored[l_]
-        for r_ in range(m):
-            for c in range(n_out):
-                th = theta[k, r_, c]
-                if th > c_theta:
-                    theta[k, r_, c] = c_theta
-                elif th < -c_theta:
-                    theta[k, r_, c] = -c_theta
+    project_fields(theta, stored, ns, c_theta)  # Proj (30) on the stored fields
     for c in range(n_out):  # the filters, with this period's b and X_n
         b_f[c] = alpha * b_f[c] + (1.0 - alpha) * b[c]
     zf[0] = alpha * zf[0] + (1.0 - alpha)

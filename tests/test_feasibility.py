@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import arm4_urdf
 
 from blf_mujoco import cli, feasibility, scenario
 
@@ -186,25 +187,14 @@ def test_samples_are_bounded_by_a_limit_and_by_the_memory_they_take(root, monkey
 def test_a_heavier_last_link_gets_a_hint_naming_tau_d(tmp_path, capsys):
     """A 4-joint URDF arm from ``init``, its last link then made 10x heavier (0.3 -> 3 kg): the reference
     needs more torque than tau_d at the last joint (the run breaks down at 1.5 s), and check says so."""
-    def urdf(last):
-        masses, efforts, axes = [1.0, 0.8, 0.5, last], [40, 30, 20, 2.5], ["0 0 1", "0 1 0", "0 1 0", "0 1 0"]
-        links = "".join(f'''<link name="l{i + 1}"><inertial><origin xyz="0 0 0.1"/><mass value="{m}"/>
-          <inertia ixx="{0.01 * m:.4g}" iyy="{0.01 * m:.4g}" izz="{0.002 * m:.4g}" ixy="0" ixz="0" iyz="0"/>
-          </inertial></link>''' for i, m in enumerate(masses))
-        joints = "".join(f'''<joint name="j{i + 1}" type="revolute"><parent link="{"base" if i == 0 else f"l{i}"}"/>
-          <child link="l{i + 1}"/><origin xyz="0 0 {0.0 if i == 0 else 0.2}"/><axis xyz="{axes[i]}"/>
-          <limit lower="-2" upper="2" velocity="3" effort="{efforts[i]}"/><dynamics damping="0.05"/></joint>'''
-                         for i in range(4))
-        return f'<robot name="arm4"><link name="base"/>{links}{joints}</robot>'
-
     arm = tmp_path / "arm4.urdf"
-    arm.write_text(urdf(0.3))
+    arm.write_text(arm4_urdf(0.3))
     assert cli.main(["init", str(arm)]) == 0
     path = tmp_path / "arm4_starter.toml"
     path.write_text(capsys.readouterr().out)
     light = feasibility.check(scenario.load(path), samples=200)
     assert not any("the reference needs" in h for h in light.hints)
-    arm.write_text(urdf(3.0))  # the user's change: the scenario names the file, so the nominal model follows
+    arm.write_text(arm4_urdf(3.0))  # the user's change: the scenario names the file, so the nominal model follows
     heavy = feasibility.check(scenario.load(path), samples=200)
     hint = [h for h in heavy.hints if h.startswith("j4: the reference needs")]
     assert len(hint) == 1 and "above tau_d = 2.5" in hint[0] and "raise tau_d" in hint[0]

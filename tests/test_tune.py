@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import pytest
+from conftest import arm4_urdf
 
 from blf_mujoco import benchmark, cli, controllers, runner, scenario
 from blf_mujoco.errors import ConfigValueError, ScenarioError
@@ -184,25 +185,12 @@ set = []
 
 
 # ------------------------------------------------------------------------------------ init --tune
-def _arm4(last: float) -> str:
-    """The 4-joint URDF of tests/test_feasibility.py, its last link ``last`` kg."""
-    masses, efforts, axes = [1.0, 0.8, 0.5, last], [40, 30, 20, 2.5], ["0 0 1", "0 1 0", "0 1 0", "0 1 0"]
-    links = "".join(f'''<link name="l{i + 1}"><inertial><origin xyz="0 0 0.1"/><mass value="{m}"/>
-      <inertia ixx="{0.01 * m:.4g}" iyy="{0.01 * m:.4g}" izz="{0.002 * m:.4g}" ixy="0" ixz="0" iyz="0"/>
-      </inertial></link>''' for i, m in enumerate(masses))
-    joints = "".join(f'''<joint name="j{i + 1}" type="revolute"><parent link="{"base" if i == 0 else f"l{i}"}"/>
-      <child link="l{i + 1}"/><origin xyz="0 0 {0.0 if i == 0 else 0.2}"/><axis xyz="{axes[i]}"/>
-      <limit lower="-2" upper="2" velocity="3" effort="{efforts[i]}"/><dynamics damping="0.05"/></joint>'''
-                     for i in range(4))
-    return f'<robot name="arm4"><link name="base"/>{links}{joints}</robot>'
-
-
 def test_init_tune_on_the_heavier_arm_writes_gains_that_keep_every_constraint(tmp_path, capsys):
     """The issue's case: the last link 0.3 -> 3 kg. init now asks of the reference at most 70 % of
     tau_d (the heavier link's gravity alone needs more than tau_d at 1.5 s of the lighter arm's
     reference), and --tune then searches the BLF gains on the starter's own run."""
     arm = tmp_path / "arm4.urdf"
-    arm.write_text(_arm4(3.0))
+    arm.write_text(arm4_urdf(3.0))
     out = tmp_path / "arm4.toml"
     code = cli.main(["init", str(arm), "--tune", "4", "--out", str(out), "--tune-out", str(tmp_path / "study"),
                      "--workers", "1"])
