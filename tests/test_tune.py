@@ -144,6 +144,16 @@ def test_bad_tune_arguments_are_one_line_and_write_nothing(argv, key, tmp_path, 
     assert len(err) == 1 and key in err[0] and not out.exists()
 
 
+def test_a_folder_of_yours_is_refused_and_left_as_it_was(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "results.csv").write_text("my data\n")
+    assert cli.main(["tune", "paper_one_link", "--controller", "ctc", "--trials", "1", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "which this tool did not write" in err[0]
+    assert sorted(p.name for p in out.iterdir()) == ["results.csv"] and (out / "results.csv").read_text() == "my data\n"
+
+
 # ------------------------------------------------------------------------------------ suites
 def test_a_suite_takes_a_table_per_arm_and_refuses_one_of_no_arm(tmp_path):
     suite = tmp_path / "s.toml"
