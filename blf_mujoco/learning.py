@@ -222,25 +222,40 @@ def _ratio(err: np.ndarray, ref: np.ndarray) -> float:
 
 
 # ----------------------------------------------------------------------------- excitation
+@njit(cache=True, inline="always")
+def _row_input(row, cq, cqd, offset, scale, xn):
+    """The NN's normalised input of one record row: xn = (X - offset) / scale, X = [q_m, q'_m]."""
+    n = offset.shape[0] // 2
+    for j in range(offset.shape[0]):
+        xn[j] = (row[(cq + j) if j < n else (cqd + j - n)] - offset[j]) / scale[j]
+
+
+@njit(cache=True, inline="always")
+def _dist2(xn, centers, k):
+    """||xn - c_k||^2."""
+    acc = 0.0
+    for j in range(xn.shape[0]):
+        diff = xn[j] - centers[k, j]
+        acc += diff * diff
+    return acc
+
+
 @njit(cache=True)
 def _lwnn_gram(rows, cq, cqd, cnf, cfh, dt, offset, scale, centers, mu2, G, wk, ak):
     """G_k += dt Psi_k Psi_k^T, Psi_k = wbar_k [1, x - c_k], over the rows (the NN's input
     X = [q_m, q'_m]; fields k < n_fields of the row; rows where f_hat is NaN skipped)."""
     d = offset.shape[0]
-    n = d // 2
+    xn, psi = np.empty(d), np.empty(d + 1)  # once per block of rows
     for r in range(rows.shape[0]):
         row = rows[r]
         if cfh >= 0 and not (row[cfh] == row[cfh]):
             continue
+        _row_input(row, cq, cqd, offset, scale, xn)
         N = int(row[cnf])
         na = 0
         wsum = 0.0
         for k in range(N):
-            acc = 0.0
-            for j in range(d):
-                x = (row[(cq + j) if j < n else (cqd + j - n)] - offset[j]) / scale[j]
-                diff = x - centers[k, j]
-                acc += diff * diff
+            acc = _dist2(xn, centers, k)
             if acc < mu2[k]:
                 w = (1.0 - acc / mu2[k]) ** 2
                 ak[na] = k
@@ -250,32 +265,26 @@ def _lwnn_gram(rows, cq, cqd, cnf, cfh, dt, offset, scale, centers, mu2, G, wk, 
         for a in range(na):
             k = ak[a]
             g = wk[a] / wsum
+            psi[0] = g
+            for i in range(d):
+                psi[1 + i] = g * (xn[i] - centers[k, i])
             for i in range(d + 1):
-                pi = g if i == 0 else g * ((row[(cq + i - 1) if i - 1 < n else (cqd + i - 1 - n)]
-                                            - offset[i - 1]) / scale[i - 1] - centers[k, i - 1])
                 for j in range(d + 1):
-                    pj = g if j == 0 else g * ((row[(cq + j - 1) if j - 1 < n else (cqd + j - 1 - n)]
-                                                - offset[j - 1]) / scale[j - 1] - centers[k, j - 1])
-                    G[k, i, j] += dt * pi * pj
+                    G[k, i, j] += dt * psi[i] * psi[j]
 
 
 @njit(cache=True)
 def _rbf_gram(rows, cq, cqd, cnf, cfh, dt, offset, scale, centers, inv_b2, G, s):
     """G += dt S S^T over the rows, S_k = exp(-||x - c_k||^2 / b^2) for k < n_fields (RBF)."""
-    d = offset.shape[0]
-    n = d // 2
+    xn = np.empty(offset.shape[0])  # once per block of rows
     for r in range(rows.shape[0]):
         row = rows[r]
         if cfh >= 0 and not (row[cfh] == row[cfh]):
             continue
+        _row_input(row, cq, cqd, offset, scale, xn)
         N = int(row[cnf])
         for k in range(N):
-            acc = 0.0
-            for j in range(d):
-                x = (row[(cq + j) if j < n else (cqd + j - n)] - offset[j]) / scale[j]
-                diff = x - centers[k, j]
-                acc += diff * diff
-            s[k] = math.exp(-acc * inv_b2)
+            s[k] = math.exp(-_dist2(xn, centers, k) * inv_b2)
         for i in range(N):
             for j in range(N):
                 G[0, i, j] += dt * s[i] * s[j]
