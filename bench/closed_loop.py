@@ -11,6 +11,9 @@ repeated, it times:
                           trajectory, so the same physics: no joint limit reached that the closed
                           loop does not reach)
   mj_step, compiled loop  the same, called from a numba loop (MuJoCo's own cost)
+  mj_step, timers on      the same with MuJoCo's stage timers as the bindings install them (a clock
+                          read at each stage's start and end, blf_mujoco/stage_timers.py); the
+                          closed loop pauses them, so the other mj_step columns are timed paused too
   closed loop, compiled   the one loop (blf_mujoco/loop.py) with the BLF law + NN compiled in it:
                           observe, control (the nominal model's CRB and a solve, the NN), actuate,
                           score, step, record, check, and the recording of each block (online
@@ -30,6 +33,7 @@ and to mj_step in a Python loop, the real-time factor and the NN's share of the 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
 from pathlib import Path
@@ -38,7 +42,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from blf_mujoco import kernels, loop, runner, scenario
+from blf_mujoco import kernels, loop, runner, scenario, stage_timers
 
 ROOT = Path(__file__).resolve().parent.parent
 ARMS = [
@@ -70,21 +74,24 @@ def _data(model, start):
 
 def bare_python(model, start, ctrl) -> tuple[float, float]:
     """(wall, CPU) seconds per mj_step in a Python loop, from the state ``start`` = (q0, q'0)
-    with the torques ``ctrl`` (one row a step)."""
+    with the torques ``ctrl`` (one row a step), MuJoCo's stage timers paused as in the loop."""
     data = _data(model, start)
-    t, c = time.perf_counter(), time.thread_time()
-    for row in ctrl:
-        data.ctrl[:] = row
-        mujoco.mj_step(model, data)
-    return (time.perf_counter() - t) / len(ctrl), (time.thread_time() - c) / len(ctrl)
+    with stage_timers.paused():
+        t, c = time.perf_counter(), time.thread_time()
+        for row in ctrl:
+            data.ctrl[:] = row
+            mujoco.mj_step(model, data)
+        return (time.perf_counter() - t) / len(ctrl), (time.thread_time() - c) / len(ctrl)
 
 
-def bare_compiled(model, start, ctrl) -> tuple[float, float]:
-    """(wall, CPU) seconds per mj_step in a compiled loop, as :func:`bare_python`."""
+def bare_compiled(model, start, ctrl, timers: bool = False) -> tuple[float, float]:
+    """(wall, CPU) seconds per mj_step in a compiled loop, as :func:`bare_python`; with
+    ``timers``, MuJoCo's stage timers as the bindings install them."""
     data = _data(model, start)
-    t, c = time.perf_counter(), time.thread_time()
-    _bare_compiled(model._address, data._address, data.ctrl, ctrl)
-    return (time.perf_counter() - t) / len(ctrl), (time.thread_time() - c) / len(ctrl)
+    with contextlib.nullcontext() if timers else stage_timers.paused():
+        t, c = time.perf_counter(), time.thread_time()
+        _bare_compiled(model._address, data._address, data.ctrl, ctrl)
+        return (time.perf_counter() - t) / len(ctrl), (time.thread_time() - c) / len(ctrl)
 
 
 _CPU = [0.0]  # the thread's CPU seconds inside Loop.step_to and Loop.finish (the run's timed region)
@@ -140,7 +147,7 @@ def constrained_steps(model, start, ctrl) -> int:
     return int(hits)
 
 
-KEYS = ("bare_py", "bare_cc", "closed_cc", "closed_py")
+KEYS = ("bare_py", "bare_cc", "bare_cc_timers", "closed_cc", "closed_py")
 
 
 def main() -> None:
@@ -169,6 +176,7 @@ def main() -> None:
         for _ in range(args.repeats):
             for key, f, a in (("bare_py", bare_python, (model, start, ctrl)),
                               ("bare_cc", bare_compiled, (model, start, ctrl)),
+                              ("bare_cc_timers", bare_compiled, (model, start, ctrl, True)),
                               ("closed_cc", closed, (path, extra, args.steps, "compiled")),
                               ("closed_py", closed, (path, extra, args.steps, "python"))):
                 w, c, *more = f(*a)
@@ -187,22 +195,26 @@ def main() -> None:
           f"repeats of {args.steps} control steps; microseconds per control step")
     for clock, title in (("wall", "wall clock (time.perf_counter)"), ("cpu", "thread CPU time (time.thread_time)")):
         print(f"\n{title}")
-        head = (f"{'arm':11s} {'n':>2s} {'kHz':>4s} {'mj_step py':>10s} {'mj_step cc':>10s} {'loop cc':>8s} "
-                f"{'loop py':>8s} {'cc/step cc':>10s} {'cc/step py':>10s} {'py/step py':>10s} {'RTF cc':>7s}"
+        head = (f"{'arm':11s} {'n':>2s} {'kHz':>4s} {'mj_step py':>10s} {'mj_step cc':>10s} {'+timers':>8s} "
+                f"{'loop cc':>8s} {'loop py':>8s} {'cc/step cc':>10s} {'cc/+timers':>10s} {'cc/step py':>10s} "
+                f"{'py/step py':>10s} {'RTF cc':>7s}"
                 + (f" {'NN share':>8s} {'fields':>6s} {'active':>6s} {'limits':>13s}" if clock == "wall" else ""))
         print(head)
         print("-" * len(head))
         for arm, n, dt, med, share, info, limits in rows:
             m = med[clock]
             line = (f"{arm:11s} {n:2d} {1e-3 / dt:4.0f} {m['bare_py']:10.2f} {m['bare_cc']:10.2f} "
-                    f"{m['closed_cc']:8.2f} {m['closed_py']:8.2f} {m['closed_cc'] / m['bare_cc']:10.2f} "
+                    f"{m['bare_cc_timers']:8.2f} {m['closed_cc']:8.2f} {m['closed_py']:8.2f} "
+                    f"{m['closed_cc'] / m['bare_cc']:10.2f} {m['closed_cc'] / m['bare_cc_timers']:10.2f} "
                     f"{m['closed_cc'] / m['bare_py']:10.2f} {m['closed_py'] / m['bare_py']:10.2f} "
                     f"{dt * 1e6 / m['closed_cc']:7.0f}")
             if clock == "wall":
                 line += (f" {share:8.0%} {info.get('neurons', 0):6d} {info.get('active_fields_mean', 0):6.1f}"
                          f" {limits[0]:6d}/{limits[1]:6d}")
             print(line)
-    print("\nmj_step py / cc: mujoco.mj_step in a Python / a compiled loop; loop cc / py: the full closed")
+    print("\nmj_step py / cc: mujoco.mj_step in a Python / a compiled loop, MuJoCo's stage timers paused as the")
+    print("closed loop pauses them; +timers: mj_step cc with the timers the bindings install (cc/+timers: the")
+    print("closed loop over it); loop cc / py: the full closed")
     print("loop (controller, NN, step, scoring, recording), compiled / Python engine; cc/step cc: the")
     print("compiled closed loop over mj_step in a compiled loop (targets: Panda <= 1.45, every arm <= 1.7);")
     print("cc/step py: over mj_step in a Python loop; RTF cc: simulated time / wall time of the compiled")

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from blf_mujoco import kernels, loop, metrics, recording, runner, scenario
+from blf_mujoco import kernels, loop, metrics, recording, runner, scenario, stage_timers
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = {"one_link": "paper_one_link_corrected", "serial_arm4": "serial_arm4_sine", "ur5": "ur5_sine",
@@ -89,7 +89,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    path = ROOT / "blf_mujoco" / "scenarios" / f"{SCENARIOS[args.arm]}.toml"
+    path = ROOT / "scenarios" / f"{SCENARIOS[args.arm]}.toml"
     t_end = args.steps * scenario.resolve(scenario.load(path, [])).control_dt
     over = [f"sim.t_end={t_end}", 'sim.engine="compiled"', f"metrics.settle_time={t_end / 2}"]
 
@@ -110,20 +110,8 @@ def main() -> None:
     pieces = {"mj_step": [], "mj_step2 + mj_step1": [], "nominal M(q)": [], "solve, 3 right-hand sides": []}
     parts = {k: [] for k in _PARTS}
     for _ in range(args.repeats):
-        for name, split in (("mj_step", False), ("mj_step2 + mj_step1", True)):
-            d = mujoco.MjData(m)
-            d.qpos[:], d.qvel[:] = r.metrics["q0"], r.metrics["qd0"]
-            if split:
-                mujoco.mj_step1(m, d)
-            c = time.thread_time()
-            _steps(m._address, d._address, d.ctrl, ctrl, split)
-            pieces[name].append((time.thread_time() - c) / len(ctrl))
-        c = time.thread_time()
-        _nominal(nm._address, dn._address, dn.qpos, q, M, len(q))
-        pieces["nominal M(q)"].append((time.thread_time() - c) / len(q))
-        c = time.thread_time()
-        _solve(nm._address, dn._address, x, y, len(q))
-        pieces["solve, 3 right-hand sides"].append((time.thread_time() - c) / len(q))
+        with stage_timers.paused():  # as the closed loop runs MuJoCo (blf_mujoco/stage_timers.py)
+            _pieces(m, nm, dn, r, ctrl, q, M, x, y, pieces)
         _, r2 = run_once()
         for key in _PARTS:
             parts[key].append(_SPENT[key] / r2.metrics["steps"])
@@ -136,6 +124,24 @@ def main() -> None:
               "fill": "  input blocks (_fill)", "param_change": "  parameter change per period"}
     for key in ("total", "run", "consume", "metrics", "fill", "param_change"):
         print(f"  {labels[key]:32s} {statistics.median(parts[key]) * 1e6:7.2f}   (median)")
+
+
+def _pieces(m, nm, dn, r, ctrl, q, M, x, y, pieces) -> None:
+    """MuJoCo's pieces, each in a compiled loop of its own, once (appended to ``pieces``)."""
+    for name, split in (("mj_step", False), ("mj_step2 + mj_step1", True)):
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = r.metrics["q0"], r.metrics["qd0"]
+        if split:
+            mujoco.mj_step1(m, d)
+        c = time.thread_time()
+        _steps(m._address, d._address, d.ctrl, ctrl, split)
+        pieces[name].append((time.thread_time() - c) / len(ctrl))
+    c = time.thread_time()
+    _nominal(nm._address, dn._address, dn.qpos, q, M, len(q))
+    pieces["nominal M(q)"].append((time.thread_time() - c) / len(q))
+    c = time.thread_time()
+    _solve(nm._address, dn._address, x, y, len(q))
+    pieces["solve, 3 right-hand sides"].append((time.thread_time() - c) / len(q))
 
 
 if __name__ == "__main__":

@@ -23,9 +23,11 @@ import llvmlite.binding as llvm
 import mujoco
 import numpy as np
 from numba import njit, types
+from numba.extending import intrinsic
 
 
-def _libmujoco_path() -> str:
+def libmujoco_path() -> str:
+    """The MuJoCo shared library that the ``mujoco`` package ships (and its bindings loaded)."""
     folder = os.path.dirname(mujoco.__file__)
     candidates = sorted(glob.glob(os.path.join(folder, "libmujoco.so*"))
                         + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
@@ -38,7 +40,7 @@ def _libmujoco_path() -> str:
 # Make MuJoCo's symbols visible to numba's linker, then declare the C functions by name: calls
 # resolve at load time, so the compiled kernels can be cached on disk. Pointers travel as
 # integers (MjModel._address, MjData._address, ndarray.ctypes.data).
-llvm.load_library_permanently(_libmujoco_path())
+llvm.load_library_permanently(libmujoco_path())
 _md = types.void(types.intp, types.intp)
 mj_step = types.ExternalFunction("mj_step", _md)
 mj_step1 = types.ExternalFunction("mj_step1", _md)
@@ -61,6 +63,37 @@ def monotonic_ns(buf):
     """Nanoseconds of CLOCK_MONOTONIC; ``buf`` is an int64 array of 2 (struct timespec)."""
     _clock_gettime(_CLOCK_MONOTONIC, buf.ctypes.data)
     return buf[0] * 1_000_000_000 + buf[1]
+
+
+# ------------------------------------------------------------------------------------ borrowed arrays
+@intrinsic
+def borrowed(typingctx, x):
+    """``x`` (an array, or a named tuple of arrays and scalars, nested) whose arrays carry no
+    reference count: the same data, shape and strides with a NULL meminfo, so that numba's
+    increments and decrements on them (every array an inlined kernel takes, every ``.ctypes``)
+    do nothing. Inside a compiled call that owns the originals' lifetime (they are its arguments,
+    held by the caller), nothing else changes. :func:`blf_mujoco.phases.run` borrows its records
+    once per call: about 40 atomic increments and as many decrements a step on Panda, 0.1-0.2 us
+    (docs/speed.md)."""
+
+    def codegen(context, builder, sig, args):
+        return _borrow(context, builder, sig.args[0], args[0])
+
+    return x(x), codegen
+
+
+def _borrow(context, builder, typ, value):
+    if isinstance(typ, types.Array):
+        src = context.make_array(typ)(context, builder, value=value)
+        out = context.make_array(typ)(context, builder)
+        context.populate_array(out, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
+                               meminfo=None, parent=None)
+        return out._getvalue()
+    if isinstance(typ, types.BaseTuple):
+        items = [_borrow(context, builder, t, builder.extract_value(value, i)) for i, t in enumerate(typ)]
+        return context.make_tuple(builder, typ, items)
+    context.nrt.incref(builder, typ, value)  # anything else is passed on as a new reference
+    return value
 
 
 _Z_MAX = 18.0  # tanh(18) = 1 - 4.6e-16 < 1 in double precision

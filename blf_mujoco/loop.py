@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from blf_mujoco import kernels, learning
+from blf_mujoco import kernels, learning, stage_timers
 from blf_mujoco.metrics import needs_minv_e3_true, needs_qdd, period_window
 from blf_mujoco.phases import BREAKDOWN, CALLBACK_ERROR, DIVERGED, NOT_CALLED, REJECTED, Callback, observe, run
 from blf_mujoco.views import (
@@ -377,6 +377,10 @@ class Loop:
         if self.recorder is None:
             self._start_recording()
         mode, law, nom, nn, callback = self.control.args()
+        with stage_timers.paused():  # MuJoCo's stage clock reads, about 10 % of a step (stage_timers.py)
+            return self._run_to(k_end, mode, law, nom, nn, callback)
+
+    def _run_to(self, k_end: int, mode, law, nom, nn, callback) -> int:
         c = self.control
         while self.k < k_end and self.code == 0:
             if self.k == self.b0 + BLOCK:

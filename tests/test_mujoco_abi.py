@@ -215,7 +215,7 @@ def test_loaded_library_version_is_in_the_declared_range():
 
 
 def test_kernels_link_the_bindings_library():
-    path = kernels._libmujoco_path()
+    path = kernels.libmujoco_path()
     lib = ctypes.CDLL(path)
     lib.mj_version.restype = ctypes.c_int
     assert lib.mj_version() == mujoco.mj_version(), path
