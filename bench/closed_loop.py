@@ -24,7 +24,9 @@ repeated, it times:
 Each is timed twice: the wall clock (``time.perf_counter``; the closed loop's is the run's own
 ``wall_time_s``) and the thread's CPU time (``time.thread_time``; for the closed loop over the
 same region, ``Loop.step_to`` and ``Loop.finish``), which leaves out the time the process waited
-for a core on a shared machine. It prints the medians in microseconds per control step, the
+for a core on a shared machine. It prints microseconds per control step (the wall clock's median
+over the repeats, the CPU clock's minimum: on a shared virtual machine another guest holding the
+core still adds CPU time to the thread, and such noise only ever adds), the
 closed loop's ratio to mj_step in a compiled loop (the target: Panda <= 1.45, every arm <= 1.7)
 and to mj_step in a Python loop, the real-time factor and the NN's share of the compiled loop
 (``nn_time_share``: the NN's evaluate and update timed inside the loop).
@@ -185,15 +187,18 @@ def main() -> None:
                 if key == "closed_cc":
                     info = more[0]
                     shares.append(info.get("nn_time_share", 0.0))
-        med = {clock: {k: statistics.median(v) * 1e6 for k, v in d.items()}  # us per step
-               for clock, d in (("wall", wall), ("cpu", cpu))}
+        # us per step: the wall clock's median; the CPU clock's minimum (a shared virtual machine's
+        # noise, another guest holding the core, only ever adds CPU time to a thread)
+        med = {"wall": {k: statistics.median(v) * 1e6 for k, v in wall.items()},
+               "cpu": {k: min(v) * 1e6 for k, v in cpu.items()}}
         rows.append((arm, res.n, res.control_dt, med, statistics.median(shares), info, limits))
 
     import blf_mujoco
 
-    print(f"blf_mujoco from {Path(blf_mujoco.__file__).parent}; median over {args.repeats} interleaved "
+    print(f"blf_mujoco from {Path(blf_mujoco.__file__).parent}; {args.repeats} interleaved "
           f"repeats of {args.steps} control steps; microseconds per control step")
-    for clock, title in (("wall", "wall clock (time.perf_counter)"), ("cpu", "thread CPU time (time.thread_time)")):
+    for clock, title in (("wall", "wall clock (time.perf_counter), median"),
+                         ("cpu", "thread CPU time (time.thread_time), minimum")):
         print(f"\n{title}")
         head = (f"{'arm':11s} {'n':>2s} {'kHz':>4s} {'mj_step py':>10s} {'mj_step cc':>10s} {'+timers':>8s} "
                 f"{'loop cc':>8s} {'loop py':>8s} {'cc/step cc':>10s} {'cc/+timers':>10s} {'cc/step py':>10s} "
