@@ -3,7 +3,8 @@ control step; the machine's other load left out as far as a CPU clock can).
 
     python bench/loop_parts.py [--arm panda] [--steps 20000] [--repeats 5]
 
-MuJoCo's pieces, each in a compiled loop of its own (minimum over the repeats):
+MuJoCo's pieces, each in a compiled loop of its own with MuJoCo's stage timers paused as the loop
+pauses them (blf_mujoco/stage_timers.py):
 
   mj_step                  the plant's step alone, on the closed loop's trajectory (as
                            bench/closed_loop.py times it)
@@ -12,16 +13,18 @@ MuJoCo's pieces, each in a compiled loop of its own (minimum over the repeats):
                            mj_factorM, mj_fullM on the nominal model (what the law needs, eq. 12)
   solve, 3 right-hand sides  mj_solveM with the nominal factorisation (u, M^-1 e3, M_n^-1 tau_a)
 
-and the driver's parts over whole runs (``Loop.step_to`` and ``Loop.finish``; median over the
-repeats): the compiled step (``phases.run``: all phases, MuJoCo included), the recorder (online
-metrics and the kept rows, ``Recorder.consume``), of it the metrics (``Accumulator.update``), the
-input blocks (``Loop._fill``) and the parameter change per period (``Loop._close_window``).
+and the driver's parts over whole runs (``Loop.step_to`` and ``Loop.finish``): the compiled step
+(``phases.run``: all phases, MuJoCo included), the recorder (online metrics and the kept rows,
+``Recorder.consume``), of it the metrics (``Accumulator.update``), the input blocks
+(``Loop._fill``) and the parameter change per period (``Loop._close_window``).
+
+Every figure is the minimum over the repeats (thread CPU time: on a shared virtual machine the
+noise of other guests only ever adds to it).
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 from pathlib import Path
 
@@ -123,7 +126,7 @@ def main() -> None:
               "consume": "  recorder (consume)", "metrics": "    of it, online metrics",
               "fill": "  input blocks (_fill)", "param_change": "  parameter change per period"}
     for key in ("total", "run", "consume", "metrics", "fill", "param_change"):
-        print(f"  {labels[key]:32s} {statistics.median(parts[key]) * 1e6:7.2f}   (median)")
+        print(f"  {labels[key]:32s} {min(parts[key]) * 1e6:7.2f}   (minimum)")
 
 
 def _pieces(m, nm, dn, r, ctrl, q, M, x, y, pieces) -> None:
