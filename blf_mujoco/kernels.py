@@ -73,8 +73,8 @@ def borrowed(typingctx, x):
     increments and decrements on them (every array an inlined kernel takes, every ``.ctypes``)
     do nothing. Inside a compiled call that owns the originals' lifetime (they are its arguments,
     held by the caller), nothing else changes. :func:`blf_mujoco.phases.run` borrows its records
-    once per call: about 40 atomic increments and as many decrements a step on Panda, 0.1-0.2 us
-    (docs/speed.md)."""
+    once per call: 44 atomic increments and as many decrements a step on Panda before, 1 after
+    (``python bench/increfs.py``, docs/speed.md)."""
 
     def codegen(context, builder, sig, args):
         return _borrow(context, builder, sig.args[0], args[0])

@@ -44,32 +44,33 @@ _PROGRESS_EVERY = loop.BLOCK  # control periods between progress reports
 
 # ------------------------------------------------------------------------ planned wall time
 #: Microseconds per control period of the closed loop, a + b n for n joints (one physics step
-#: included), by engine. Measured with ``python bench/closed_loop.py`` and the compare presets
-#: (runner.simulate of each preset on paper_one_link_corrected and panda_sine, 4000 periods) on a
-#: 2-core x86-64 machine: compiled BLF with the online LWNN 3.7 us (1 joint) and 8.7 us (Panda, 7
-#: joints); in the Python engine pd, pd_gravity, ctc_oracle 17-31 us, BLF with the RBF network
-#: 61-82 us, cbf_qp (a QP each period) 168-172 us. Times 1.5 for a slower or busier machine, and the
-#: Python engine's from the slowest (cbf_qp): an upper estimate (the other Python controllers run
-#: 2-15 x faster).
-STEP_COST_US = {"compiled": (4.3, 1.25), "python": (251.0, 1.0)}
+#: included), by engine. Measured with ``python bench/closed_loop.py`` (wall clock, median; docs/speed.md)
+#: and the compare presets (runner.simulate of each preset on paper_one_link_corrected and
+#: panda_sine, 4000 periods) on a 2-core x86-64 machine: compiled BLF with the online LWNN 2.55 us
+#: (1 joint) and 7.57 us (Panda, 7 joints); in the Python engine pd, pd_gravity, ctc_oracle 17-31
+#: us, BLF with the RBF network 61-82 us, cbf_qp (a QP each period) 168-172 us. Times 1.5 for a
+#: slower or busier machine, and the Python engine's from the slowest (cbf_qp): an upper estimate
+#: (the other Python controllers run 2-15 x faster).
+STEP_COST_US = {"compiled": (2.6, 1.25), "python": (251.0, 1.0)}
 #: Microseconds of each further physics step of a control period (sim.control_decimation > 1):
-#: mj_step alone, 1.95 us (1 joint) and 5.35 us (7 joints) in bench/closed_loop.py, times 1.5.
-PHYSICS_STEP_US = (2.05, 0.85)
+#: mj_step alone with the stage timers paused as the loop runs it, 1.21 us (1 joint) and 3.22 us
+#: (7 joints) in bench/closed_loop.py, times 1.5.
+PHYSICS_STEP_US = (1.3, 0.5)
 #: Microseconds per video frame: 25 ms added per frame (docs/video.md), times 1.5.
 VIDEO_FRAME_US = 38_000.0
 #: ``blf-mujoco run`` and ``compare`` print the plan (steps, estimated wall time) on stderr when the
 #: estimate exceeds this (s), and refuse a plan estimated beyond :data:`MAX_ESTIMATED_WALL_S`
 #: unless ``--yes`` is given.
 ANNOUNCE_WALL_S = 60.0
-#: An hour: 1.4e7 control periods in the Python engine, 2.8e8 on Panda compiled (at 1 kHz, 4 and
-#: 77 hours simulated), well past any run of the shipped scenarios (31 s of simulated time at most),
+#: An hour: 1.4e7 control periods in the Python engine, 3.2e8 on Panda compiled (at 1 kHz, 4 and
+#: 88 hours simulated), well past any run of the shipped scenarios (31 s of simulated time at most),
 #: but short of the days a mistyped t_end or timestep asks for.
 MAX_ESTIMATED_WALL_S = 3600.0
 
 
 #: The same measurements without the margin and with the Python engine's typical controller (pd,
 #: ctc: 17-31 us), for the time a batch of runs is expected to take (not for refusing one).
-TYPICAL_STEP_COST_US = {"compiled": (2.9, 0.83), "python": (25.0, 1.0)}
+TYPICAL_STEP_COST_US = {"compiled": (1.7, 0.84), "python": (25.0, 1.0)}
 #: Seconds to build a run (compile the models, build the reference and the controller), typical.
 BUILD_S = 0.3
 

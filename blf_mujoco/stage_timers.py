@@ -2,10 +2,11 @@
 
 The ``mujoco`` Python bindings install a clock callback in MuJoCo's global ``mjcb_time`` when they
 are imported (``mujoco.get_mjcb_time()`` still answers None), so that ``MjData.timer`` adds up each
-stage's time. MuJoCo then reads the monotonic clock at the start and the end of every timed stage:
-about 15 reads per ``mj_step`` of a 7-DOF arm, 30 per step of the closed loop (its split step and
-the nominal model's factorisation). On this project's machine that is 0.6 us of a 6.1 us
-``mj_step`` in a Python loop on Panda (``python bench/closed_loop.py`` prints both; docs/speed.md).
+stage's time. MuJoCo then calls it at the start and the end of every timed stage: 28 to 32 times
+per ``mj_step`` of the shipped arms, 2 more per step of the closed loop (the nominal model's
+factorisation), ``python bench/stage_clock.py``. On this project's machine that is 0.8 us of a
+compiled-loop ``mj_step`` on one link (1.98 against 1.16 us) and 0.85 us on Panda (3.88 against
+3.03), ``python bench/closed_loop.py`` (docs/speed.md).
 
 No number of a run depends on the timers, and nothing in blf-mujoco reads ``MjData.timer``, so
 :class:`blf_mujoco.loop.Loop` pauses them while it steps (:func:`paused`): the callback is set to

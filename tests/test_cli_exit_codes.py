@@ -444,11 +444,11 @@ def test_a_long_plan_is_announced_on_stderr_and_refused_beyond_the_limit_without
 
     res = scenario.resolve(scenario.load(PAPER, ["sim.t_end=0.05", "metrics.settle_time=0.01"]))
     # The estimate: control steps x a per-step cost per engine and joint count, x 1.5 per further physics step.
-    assert runner.estimate_wall_s(res, "compiled") == pytest.approx(50 * (4.3 + 1.25) * 1e-6)
+    assert runner.estimate_wall_s(res, "compiled") == pytest.approx(50 * (2.6 + 1.25) * 1e-6)
     assert runner.estimate_wall_s(res, "python") == pytest.approx(50 * 252.0 * 1e-6)
     dec = scenario.resolve(scenario.load(PAPER, ["sim.t_end=0.05", "metrics.settle_time=0.01",
                                                  "sim.control_decimation=5"]))
-    assert runner.estimate_wall_s(dec, "compiled") == pytest.approx(10 * (5.55 + 4 * 2.9) * 1e-6)
+    assert runner.estimate_wall_s(dec, "compiled") == pytest.approx(10 * (3.85 + 4 * 1.8) * 1e-6)
     run = ["run", str(PAPER), *SHORT_RUN, "--out", str(tmp_path / "r")]
     monkeypatch.setattr(runner, "ANNOUNCE_WALL_S", 1e-6)
     assert cli.main(run) == 0
