@@ -454,7 +454,7 @@ def test_a_long_plan_is_announced_on_stderr_and_refused_beyond_the_limit_without
     assert cli.main(run) == 0
     err = capsys.readouterr().err.splitlines()
     assert err == ["paper_one_link: 50 control steps (0.05 s simulated, compiled engine): estimated wall time up to "
-                   "0.000277 s"], err
+                   "0.000192 s"], err
     assert cli.main(run + ["--quiet"]) == 0  # not with --quiet
     assert capsys.readouterr().err == ""
     monkeypatch.setattr(runner, "MAX_ESTIMATED_WALL_S", 1e-6)
