@@ -223,11 +223,15 @@ def _ratio(err: np.ndarray, ref: np.ndarray) -> float:
 
 # ----------------------------------------------------------------------------- excitation
 @njit(cache=True, inline="always")
-def _row_input(row, cq, cqd, offset, scale, xn):
-    """The NN's normalised input of one record row: xn = (X - offset) / scale, X = [q_m, q'_m]."""
+def _row_input(row, cq, cqd, cnf, cfh, offset, scale, xn):
+    """The NN's normalised input of one record row into xn = (X - offset) / scale, X = [q_m, q'_m],
+    and the row's field count; -1 (xn untouched) for a row where f_hat is NaN (skipped)."""
+    if cfh >= 0 and not (row[cfh] == row[cfh]):
+        return -1
     n = offset.shape[0] // 2
     for j in range(offset.shape[0]):
         xn[j] = (row[(cq + j) if j < n else (cqd + j - n)] - offset[j]) / scale[j]
+    return int(row[cnf])
 
 
 @njit(cache=True, inline="always")
@@ -247,11 +251,9 @@ def _lwnn_gram(rows, cq, cqd, cnf, cfh, dt, offset, scale, centers, mu2, G, wk, 
     d = offset.shape[0]
     xn, psi = np.empty(d), np.empty(d + 1)  # once per block of rows
     for r in range(rows.shape[0]):
-        row = rows[r]
-        if cfh >= 0 and not (row[cfh] == row[cfh]):
+        N = _row_input(rows[r], cq, cqd, cnf, cfh, offset, scale, xn)
+        if N < 0:
             continue
-        _row_input(row, cq, cqd, offset, scale, xn)
-        N = int(row[cnf])
         na = 0
         wsum = 0.0
         for k in range(N):
@@ -278,11 +280,9 @@ def _rbf_gram(rows, cq, cqd, cnf, cfh, dt, offset, scale, centers, inv_b2, G, s)
     """G += dt S S^T over the rows, S_k = exp(-||x - c_k||^2 / b^2) for k < n_fields (RBF)."""
     xn = np.empty(offset.shape[0])  # once per block of rows
     for r in range(rows.shape[0]):
-        row = rows[r]
-        if cfh >= 0 and not (row[cfh] == row[cfh]):
+        N = _row_input(rows[r], cq, cqd, cnf, cfh, offset, scale, xn)
+        if N < 0:
             continue
-        _row_input(row, cq, cqd, offset, scale, xn)
-        N = int(row[cnf])
         for k in range(N):
             s[k] = math.exp(-_dist2(xn, centers, k) * inv_b2)
         for i in range(N):

@@ -377,7 +377,7 @@ class Loop:
         if self.recorder is None:
             self._start_recording()
         mode, law, nom, nn, callback = self.control.args()
-        with stage_timers.paused():  # MuJoCo's stage clock reads, about 10 % of a step (stage_timers.py)
+        with stage_timers.paused():  # MuJoCo's stage clock: 28-32 calls a step, unread (stage_timers.py)
             return self._run_to(k_end, mode, law, nom, nn, callback)
 
     def _run_to(self, k_end: int, mode, law, nom, nn, callback) -> int:

@@ -175,10 +175,8 @@ def run(k0, k1, b0, dt, P, I, L, C, buf, counts, mode, law, nom, nn, callback, c
     tuple argument in every step costs about 1 us on a 7-DOF arm).
     """
     # Borrowed (kernels.borrowed): no reference counting on the arrays below, the caller holds them.
-    P, I, L, C, buf, counts, law, nom, nn = (kernels.borrowed(P), kernels.borrowed(I), kernels.borrowed(L),
-                                             kernels.borrowed(C), kernels.borrowed(buf), kernels.borrowed(counts),
-                                             kernels.borrowed(law), kernels.borrowed(nom), kernels.borrowed(nn))
-    clock, nn_ns, bd = kernels.borrowed(clock), kernels.borrowed(nn_ns), kernels.borrowed(bd)
+    P, I, L, C, buf, counts, law, nom, nn, clock, nn_ns, bd = kernels.borrowed(
+        (P, I, L, C, buf, counts, law, nom, nn, clock, nn_ns, bd))
     qpos, qvel, qacc, ctrl, applied_force = P.qpos, P.qvel, P.qacc, P.ctrl, P.actuator_force
     pm, pd, passive, bias, rhs, sol, lo, hi = P.m, P.d, P.qfrc_passive, P.qfrc_bias, P.rhs, P.sol, P.lo, P.hi
     substeps, rhs1 = P.substeps, P.rhs[0]

@@ -289,6 +289,19 @@ def _claims_section(results: dict, periods: int) -> list[str]:
     return L
 
 
+def _pair_rows(results: dict, periods: int, key: str, digits: int, bracket: str, with_set: bool = False) -> list[str]:
+    """One table row per arm and update: ``key`` at each period's end, ``bracket`` in brackets
+    (2 digits); ``with_set``: the held-out set's column after the arm's."""
+    rows = []
+    for name, data in results.items():
+        for c in LEARNERS:
+            m = data["runs"][c]
+            held = f" {m.get('learning_set', 'n/a')} |" if with_set else ""
+            rows.append(f"| `{name}` |{held} {LABEL[c]} | " + " | ".join(
+                f"{_fmt(_at(m, key, p), digits)} ({_fmt(_at(m, bracket, p), 2)})" for p in range(periods)) + " |")
+    return rows
+
+
 def _learning_section(results: dict, periods: int) -> list[str]:
     cols = " | ".join(f"period {p + 1}" for p in range(periods))
     L = ["## Learning off the trajectory", "",
@@ -305,21 +318,11 @@ def _learning_section(results: dict, periods: int) -> list[str]:
          "Held-out f ratio rms(f - f_hat) / rms(f) at the end of each period, and in brackets the floor "
          "rms(f - Phi theta*) / rms(f):", "",
          f"| arm | held-out set | update | {cols} |", "|---|---|---|" + "---|" * periods]
-    for name, data in results.items():
-        for c in LEARNERS:
-            m = data["runs"][c]
-            L.append(f"| `{name}` | {m.get('learning_set', 'n/a')} | {LABEL[c]} | " + " | ".join(
-                f"{_fmt(_at(m, 'learning_f_ratio_by_period', p))} ({_fmt(_at(m, 'learning_floor_ratio_by_period', p), 2)})"
-                for p in range(periods)) + " |")
+    L += _pair_rows(results, periods, "learning_f_ratio_by_period", 3, "learning_floor_ratio_by_period", with_set=True)
     L += ["", "Distance of theta to the best fit, ||P (theta - theta*)|| / ||P theta*||, and in brackets "
           "the identified fraction of the parameters:", "",
           f"| arm | update | {cols} |", "|---|---|" + "---|" * periods]
-    for name, data in results.items():
-        for c in LEARNERS:
-            m = data["runs"][c]
-            L.append(f"| `{name}` | {LABEL[c]} | " + " | ".join(
-                f"{_fmt(_at(m, 'learning_theta_distance_by_period', p), 2)} "
-                f"({_fmt(_at(m, 'learning_identified_fraction_by_period', p), 2)})" for p in range(periods)) + " |")
+    L += _pair_rows(results, periods, "learning_theta_distance_by_period", 2, "learning_identified_fraction_by_period")
     blind = [a for a, d in results.items()
              if all(not np.any(np.asarray(d["runs"][c].get("learning_identified_fraction_by_period") or [0.0]) > 0)
                     for c in LEARNERS)]
